@@ -28,6 +28,7 @@ from sim.disturbances import Push, PushDisturbance
 from sim.exceptions import SimConfigError
 from sim.hooks import PhysicsHook, TickHook
 from sim.low_level import JointPdGains, LowLevelController
+from sim.metrics import TickSeries
 
 
 @dataclass(frozen=True)
@@ -83,7 +84,11 @@ class LoopConfig:
 
 @dataclass(frozen=True)
 class TickRecord:
-    """What the loop measured at one MPC tick (velocities averaged over the previous tick)."""
+    """What the loop measured at one MPC tick (velocities averaged over the previous tick).
+
+    The loop hands it to the tick hooks and `step()` returns it; the run keeps only its scalars
+    (`LoopOutcome.series`), so a caller who wants the records keeps them itself.
+    """
 
     tick: int
     time_s: float
@@ -104,7 +109,9 @@ class TickRecord:
 
 @dataclass
 class LoopOutcome:
-    records: list[TickRecord]
+    """How a run ended, and its per-tick scalars (`series`, see `sim.metrics.TickSeries`)."""
+
+    series: TickSeries = field(default_factory=TickSeries)
     fell: bool = False
     fall_time_s: float | None = None
     status: str = "running"  # finished | fell | exception: ... | interrupted
@@ -112,6 +119,11 @@ class LoopOutcome:
     wall_time_s: float = 0.0
     physics_wall_time_s: float = 0.0
     hook_wall_time_s: float = 0.0
+
+    @property
+    def ticks(self) -> int:
+        """MPC ticks run."""
+        return len(self.series)
 
 
 class ClosedLoop:
@@ -170,7 +182,7 @@ class ClosedLoop:
         self._vel_sum, self._yaw_rate_sum, self._n_sum = np.zeros(3), 0.0, 0
         self._t_wall0 = time.perf_counter()
         self._ended = False
-        self.last_outcome = LoopOutcome(records=[])
+        self.last_outcome = LoopOutcome()
 
     @property
     def outcome(self) -> LoopOutcome:
@@ -265,12 +277,14 @@ class ClosedLoop:
         t_hooks = time.perf_counter()
         record.wall_times_s["simulate"] = t_hooks - t_phys
         outcome.physics_wall_time_s += t_hooks - t_phys
-        outcome.records.append(record)
-        for hook in self.hooks:
-            hook.on_tick(self, record)
-        record.wall_times_s["log"] = time.perf_counter() - t_hooks
-        outcome.hook_wall_time_s += record.wall_times_s["log"]
-        self._tick += 1
+        try:
+            for hook in self.hooks:
+                hook.on_tick(self, record)
+        finally:  # the tick happened even if a hook failed: it counts in the summary
+            record.wall_times_s["log"] = time.perf_counter() - t_hooks
+            outcome.hook_wall_time_s += record.wall_times_s["log"]
+            outcome.series.append(record)
+            self._tick += 1
         return record
 
     def finish(self, status: str | None = None) -> LoopOutcome:

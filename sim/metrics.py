@@ -1,4 +1,8 @@
-"""Run metrics from tick records: tracking errors, timings, failures.
+"""Run metrics from the per-tick scalars of a run: tracking errors, timings, failures.
+
+A run keeps a `TickSeries`, not its tick records: a record holds the tick's plan and QP (about
+0.8 MB at N = 25), a series row a few dozen floats, so memory stays flat over long runs while
+the summary is computed from exactly the same numbers.
 
 Speed and yaw-rate errors compare the command with the base velocity in the heading frame. A trot
 makes the base velocity oscillate within each gait cycle, so the `mean_*` errors use the velocity
@@ -9,9 +13,79 @@ averaged over a sliding window of one gait period (what a user means by "walks a
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+
+_INITIAL_ROWS = 256
+WALL_PREFIX = "wall/"  # series keys of the tick's wall-time phases ("wall/solve", ...)
+EXTRAS_PREFIX = "extras/"  # series keys of the hooks' per-tick metrics ("extras/cost/gap_rel")
+
+
+class TickSeries:
+    """Per-tick scalars (and small fixed-size vectors) of a run, stored column by column.
+
+    Columns grow by doubling; a key missing at some tick reads NaN there, so hooks may add
+    metrics on some ticks only. Status counts are kept as counts.
+    """
+
+    def __init__(self) -> None:
+        self._n = 0
+        self._columns: dict[str, np.ndarray] = {}
+        self.status_counts: dict[str, int] = {}
+
+    def __len__(self) -> int:
+        return self._n
+
+    def keys(self) -> list[str]:
+        return list(self._columns)
+
+    def column(self, key: str, shape: tuple[int, ...] = ()) -> np.ndarray:
+        """(ticks, *shape) float64 values of `key` (a copy; NaN-filled when never set)."""
+        col = self._columns.get(key)
+        if col is None:
+            return np.full((self._n, *shape), np.nan)
+        return col[:self._n].copy()
+
+    def append_row(self, row: Mapping[str, Any], status: str | None = None) -> None:
+        """Add one tick: key -> float or fixed-shape array; `status` is counted."""
+        n = self._n
+        for key, value in row.items():
+            value = np.asarray(value, dtype=np.float64)
+            col = self._columns.get(key)
+            if col is None or col.shape[0] <= n:
+                grown = np.full((max(_INITIAL_ROWS, 2 * (n + 1)), *value.shape), np.nan)
+                if col is not None:
+                    grown[:n] = col[:n]
+                self._columns[key] = col = grown
+            col[n] = value
+        if status is not None:
+            self.status_counts[status] = self.status_counts.get(status, 0) + 1
+        self._n = n + 1
+
+    def append(self, record: Any) -> None:
+        """Add what the summary, the plots and the benchmarks read from one tick record."""
+        plan = record.plan
+        result = plan.result
+        cmd = record.command
+        row: dict[str, Any] = {
+            "time_s": record.time_s, "base_pos_world_m": record.base_pos_world_m,
+            "base_vel_world_mps": record.base_vel_world_mps, "yaw_rad": record.yaw_rad,
+            "yaw_rate_radps": record.yaw_rate_radps, "roll_rad": record.roll_rad,
+            "pitch_rad": record.pitch_rad,
+            "command": (cmd.vx_mps, cmd.vy_mps, cmd.yaw_rate_radps),
+            "solve_time_s": result.solve_time_s, "tick_time_s": plan.timings_s["tick"],
+            "iterations": result.iterations, "applied": float(plan.applied_new_solution),
+        }
+        row.update({WALL_PREFIX + k: v for k, v in record.wall_times_s.items()})
+        row.update({EXTRAS_PREFIX + k: v for k, v in record.extras.items()})
+        self.append_row(row, status=result.status.value)
+
+    def extras(self) -> dict[str, np.ndarray]:
+        """Hook metric -> per-tick values (NaN where a tick did not set it)."""
+        return {k.removeprefix(EXTRAS_PREFIX): self.column(k) for k in self._columns
+                if k.startswith(EXTRAS_PREFIX)}
 
 
 def percentiles(values: np.ndarray) -> dict[str, float]:
@@ -41,42 +115,42 @@ def moving_average(values: np.ndarray, window: int) -> np.ndarray:
     return (csum[idx] - csum[lo]) / counts
 
 
-def tracking_series(records: list, window_ticks: int) -> dict[str, np.ndarray]:
+def tracking_series(series: TickSeries, window_ticks: int) -> dict[str, np.ndarray]:
     """Per-tick tracking signals used by the summary, the recording and the plots."""
-    if not records:
+    if not len(series):
         return {}
-    vel = np.array([r.base_vel_world_mps for r in records])
-    yaw = np.array([r.yaw_rad for r in records])
-    cmd = np.array([[r.command.vx_mps, r.command.vy_mps, r.command.yaw_rate_radps] for r in records])
+    vel = series.column("base_vel_world_mps", (3,))
+    yaw = series.column("yaw_rad")
+    cmd = series.column("command", (3,))
     v_head = heading_frame_velocity(vel, yaw)
-    yaw_rate = np.array([r.yaw_rate_radps for r in records])
+    yaw_rate = series.column("yaw_rate_radps")
     v_avg = moving_average(v_head, window_ticks)
     w_avg = moving_average(yaw_rate, window_ticks)
     return {
-        "time_s": np.array([r.time_s for r in records]),
+        "time_s": series.column("time_s"),
         "vx_mps": v_head[:, 0], "vy_mps": v_head[:, 1], "yaw_rate_radps": yaw_rate,
         "cmd_vx_mps": cmd[:, 0], "cmd_vy_mps": cmd[:, 1], "cmd_yaw_rate_radps": cmd[:, 2],
         "speed_error_mps": np.linalg.norm(v_head - cmd[:, :2], axis=1),
         "speed_error_avg_mps": np.linalg.norm(v_avg - moving_average(cmd[:, :2], window_ticks), axis=1),
         "yaw_rate_error_avg_radps": np.abs(w_avg - moving_average(cmd[:, 2], window_ticks)),
-        "base_height_m": np.array([r.base_pos_world_m[2] for r in records]),
-        "roll_rad": np.array([r.roll_rad for r in records]),
-        "pitch_rad": np.array([r.pitch_rad for r in records]),
+        "base_height_m": series.column("base_pos_world_m", (3,))[:, 2],
+        "roll_rad": series.column("roll_rad"),
+        "pitch_rad": series.column("pitch_rad"),
     }
 
 
-def summarize(records: list, outcome: Any, *, window_ticks: int, mpc_rate_hz: float) -> dict[str, Any]:
+def summarize(ticks: TickSeries, outcome: Any, *, window_ticks: int, mpc_rate_hz: float) -> dict[str, Any]:
     """The metric part of summary.json (provenance and config are added by the caller)."""
-    n = len(records)
-    series = tracking_series(records, window_ticks)
+    n = len(ticks)
+    series = tracking_series(ticks, window_ticks)
     skip = min(window_ticks, max(n - 1, 0))  # the first window averages over the start transient
-    solve = np.array([r.plan.result.solve_time_s for r in records])
-    tick = np.array([r.plan.timings_s["tick"] for r in records])
-    statuses = [r.plan.result.status.value for r in records]
-    failures = int(sum(not r.plan.applied_new_solution for r in records))
+    solve = ticks.column("solve_time_s")
+    tick = ticks.column("tick_time_s")
+    failures = int(np.sum(ticks.column("applied") == 0.0))
     sim_time = outcome.sim_time_s
-    base0 = records[0].base_pos_world_m if records else np.zeros(3)
-    base1 = records[-1].base_pos_world_m if records else np.zeros(3)
+    base = ticks.column("base_pos_world_m", (3,))
+    base0 = base[0] if n else np.zeros(3)
+    base1 = base[-1] if n else np.zeros(3)
 
     def mean_or_nan(values: np.ndarray) -> float:
         return float(np.mean(values)) if values.size else float("nan")
@@ -98,8 +172,8 @@ def summarize(records: list, outcome: Any, *, window_ticks: int, mpc_rate_hz: fl
         "mpc_hz": float(mpc_rate_hz),
         "solve_time_ms": percentiles(1e3 * solve),
         "tick_time_ms": percentiles(1e3 * tick),
-        "iterations": percentiles(np.array([r.plan.result.iterations for r in records])),
+        "iterations": percentiles(ticks.column("iterations")),
         "real_time_factor": float(sim_time / outcome.wall_time_s) if outcome.wall_time_s > 0 else math.nan,
         "solver_failures": failures,
-        "solver_statuses": {s: statuses.count(s) for s in sorted(set(statuses))},
+        "solver_statuses": {s: ticks.status_counts[s] for s in sorted(ticks.status_counts)},
     }

@@ -20,7 +20,7 @@ def bench_loop(horizons: list[int], duration_s: float, solver: str, out_dir: Pat
     from experiments.runs.walk import WalkConfig, run_walk
     from mpc.controller import MpcConfig
     from sim.closed_loop import LoopConfig
-    from sim.metrics import percentiles
+    from sim.metrics import WALL_PREFIX, percentiles
 
     rows = []
     for n in horizons:
@@ -28,13 +28,13 @@ def bench_loop(horizons: list[int], duration_s: float, solver: str, out_dir: Pat
                             solver=solver, output_dir=out_dir / f"N{n}", record=record,
                             progress=False, name=f"bench-loop-N{n}")
         result = run_walk(config)
-        recs = result.outcome.records
-        phases = {p: percentiles(1e3 * np.array([r.wall_times_s.get(p, 0.0) for r in recs]))
-                  for p in PHASES}
-        total = np.array([sum(r.wall_times_s.get(p, 0.0) for p in PHASES) for r in recs])
-        log = np.array([r.wall_times_s.get("log", 0.0) for r in recs])
+        ticks = result.outcome.series
+        wall = {p: np.nan_to_num(ticks.column(WALL_PREFIX + p), nan=0.0) for p in PHASES}
+        phases = {p: percentiles(1e3 * wall[p]) for p in PHASES}
+        total = sum(wall[p] for p in PHASES) if len(ticks) else np.zeros(0)
+        log = wall["log"]
         rows.append({
-            "horizon": n, "variables": 48 * n + 24, "ticks": len(recs),
+            "horizon": n, "variables": 48 * n + 24, "ticks": len(ticks),
             "fell": result.summary["fell"], "phases_ms": phases,
             "tick_ms": result.summary["tick_time_ms"], "loop_iteration_ms": percentiles(1e3 * total),
             "real_time_factor": result.summary["real_time_factor"],

@@ -95,7 +95,7 @@ def _row(label: str, run: SolverRun, s: dict) -> dict[str, Any]:
 def run_compare(config: CompareConfig) -> dict[str, Any]:
     """Run every solver on the scenario; write and return the combined summary."""
     from experiments.runs.provenance import provenance, to_jsonable
-    from sim.metrics import tracking_series
+    from sim.metrics import EXTRAS_PREFIX, tracking_series
 
     out = Path(config.output_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -110,13 +110,13 @@ def run_compare(config: CompareConfig) -> dict[str, Any]:
         summary["iterations_budget"] = run.iterations_budget
         runs.append(summary)
         rows.append(_row(run.label, run, summary))
-        recs = result.outcome.records
+        ticks = result.outcome.series
         window = max(1, int(round(walk_cfg.mpc.gait.period_s * walk_cfg.loop.mpc_rate_hz)))
-        ts = tracking_series(recs, window)
+        ts = tracking_series(ticks, window)
         series[run.label] = {
             "time_s": ts.get("time_s", np.zeros(0)),
             "speed_error_mps": ts.get("speed_error_avg_mps", np.zeros(0)),
-            "cost_gap_rel": np.array([r.extras.get("cost/gap_rel", np.nan) for r in recs]),
+            "cost_gap_rel": ticks.column(EXTRAS_PREFIX + "cost/gap_rel"),
             "fall_time_s": summary["fall_time_s"],
         }
     combined = {"runs": runs, "table": rows, "reference": config.reference,

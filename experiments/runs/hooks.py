@@ -105,7 +105,7 @@ class RecorderHook:
 
     def on_end(self, loop, outcome) -> None:
         if outcome.fell:
-            self.recorder.log_event(outcome.sim_time_s, len(outcome.records),
+            self.recorder.log_event(outcome.sim_time_s, outcome.ticks,
                                     f"fell at t = {outcome.fall_time_s:.3f} s", level="error")
         self.recorder.close(outcome.status)
 

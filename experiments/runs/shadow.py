@@ -116,13 +116,13 @@ class ShadowReferenceHook:
         pass
 
 
-def shadow_statistics(records: list) -> dict[str, Any]:
-    """Summary statistics of the shadow metrics over a run (mean, p50, p95, max)."""
+def shadow_statistics(extras: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Summary statistics of the shadow metrics over a run (mean, p50, p95, max), from the
+    per-tick hook metrics (`TickSeries.extras()`: NaN where a tick has none)."""
     out: dict[str, Any] = {}
-    keys = sorted({k for r in records for k in r.extras
-                   if k.startswith(("cost/", "violation/", "reference/"))})
+    keys = sorted(k for k in extras if k.startswith(("cost/", "violation/", "reference/")))
     for key in keys:
-        values = np.array([r.extras[key] for r in records if key in r.extras], dtype=float)
+        values = np.asarray(extras[key], dtype=float)
         values = values[np.isfinite(values)]
         if values.size == 0:
             continue

@@ -113,12 +113,12 @@ def run_walk(config: WalkConfig, extra_hooks: tuple = (), extra_scalars=None) ->
     try:
         loop.run()
     finally:
-        outcome = loop.last_outcome or LoopOutcome(records=[], status="not started")
-        summary = summarize(outcome.records, outcome, window_ticks=window_ticks,
+        outcome = loop.last_outcome or LoopOutcome(status="not started")
+        summary = summarize(outcome.series, outcome, window_ticks=window_ticks,
                             mpc_rate_hz=config.loop.mpc_rate_hz)
         from experiments.runs.shadow import shadow_statistics
 
-        shadow = shadow_statistics(outcome.records)
+        shadow = shadow_statistics(outcome.series.extras())
         summary["shadow"] = shadow
         summary["reference"] = config.reference
         gap = shadow.get("cost/gap_rel")

@@ -25,13 +25,32 @@ from sim.exceptions import SimConfigError
 RERUN = Path(sys.executable).with_name("rerun")
 
 
+class KeepRecords:
+    """Tick hook keeping every record (the loop itself keeps only the per-tick scalars)."""
+
+    def __init__(self):
+        self.records = []
+
+    def on_tick(self, loop, record):
+        self.records.append(record)
+
+    def on_end(self, loop, outcome):
+        pass
+
+
 def walk(tmp_path: Path, *, duration_s: float, command=VelocityCommand(0.5), gait=None,
-         pushes=(), record=False, **loop_kwargs):
+         pushes=(), record=False, hooks=(), **loop_kwargs):
     mpc = MpcConfig() if gait is None else MpcConfig(gait=gait)
     config = WalkConfig(mpc=mpc, loop=LoopConfig(duration_s=duration_s, pushes=pushes, **loop_kwargs),
                         command=CommandProfile.constant(command), output_dir=tmp_path,
                         record=record, progress=False)
-    return run_walk(config)
+    return run_walk(config, extra_hooks=hooks)
+
+
+def walk_records(tmp_path: Path, **kwargs) -> list:
+    keep = KeepRecords()
+    walk(tmp_path, hooks=(keep,), **kwargs)
+    return keep.records
 
 
 def test_trot_smoke(tmp_path):
@@ -61,9 +80,9 @@ def test_trot_smoke(tmp_path):
 
 def test_same_seed_same_run(tmp_path):
     kwargs = {"duration_s": 1.0, "initial_joint_noise_rad": 0.02, "seed": 7}
-    a = walk(tmp_path / "a", **kwargs).outcome.records
-    b = walk(tmp_path / "b", **kwargs).outcome.records
-    c = walk(tmp_path / "c", **{**kwargs, "seed": 8}).outcome.records
+    a = walk_records(tmp_path / "a", **kwargs)
+    b = walk_records(tmp_path / "b", **kwargs)
+    c = walk_records(tmp_path / "c", **{**kwargs, "seed": 8})
     assert len(a) == len(b)
     for ra, rb in zip(a, b):
         np.testing.assert_array_equal(ra.base_pos_world_m, rb.base_pos_world_m)
@@ -180,8 +199,8 @@ def test_stepping_by_hand_equals_run_and_hooks_see_every_tick():
         return ClosedLoop(robot, controller, state_from_mujoco, config.loop, config.command,
                           hooks, physics_hooks)
 
-    ticks, steps = Ticks(), Steps()
-    by_run = make((ticks,), (steps,))
+    ticks, steps, keep = Ticks(), Steps(), KeepRecords()
+    by_run = make((ticks, keep), (steps,))
     by_run.reset(seed=3)
     outcome = by_run.run()
     assert outcome.status == "finished" and ticks.ticks == list(range(10)) and ticks.ends == 1
@@ -195,6 +214,7 @@ def test_stepping_by_hand_equals_run_and_hooks_see_every_tick():
         records.append(record)
     assert by_hand.done and len(records) == 10
     by_hand.finish()
-    for a, b in zip(outcome.records, records):
+    assert outcome.ticks == len(keep.records) == 10
+    for a, b in zip(keep.records, records):
         np.testing.assert_array_equal(a.base_pos_world_m, b.base_pos_world_m)
         np.testing.assert_array_equal(a.plan.xs, b.plan.xs)
