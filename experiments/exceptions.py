@@ -28,3 +28,7 @@ class RecorderClosedError(ExperimentError):
 
 class RecordingFileError(ExperimentError):
     """A recording file is missing, is not an `.rrd`, or Rerun cannot read it."""
+
+
+class OutputError(ExperimentError):
+    """An output file could not be written (disk full, read-only file system); names the path."""

@@ -82,12 +82,11 @@ class MpcConfig:
     def __post_init__(self) -> None:
         if self.horizon < 1:
             raise MpcError(f"MpcConfig.horizon must be >= 1, got {self.horizon}")
-        if self.stage_dt_s <= 0:
-            raise MpcError(f"MpcConfig.stage_dt_s must be > 0, got {self.stage_dt_s}")
-        if self.friction_coefficient <= 0:
-            raise MpcError(f"MpcConfig.friction_coefficient must be > 0, got {self.friction_coefficient}")
-        if self.max_normal_force_n <= 0:
-            raise MpcError(f"MpcConfig.max_normal_force_n must be > 0, got {self.max_normal_force_n}")
+        for name in ("stage_dt_s", "friction_coefficient", "max_normal_force_n",
+                     "max_joint_velocity_radps", "nominal_height_m"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise MpcError(f"MpcConfig.{name} must be finite and > 0, got {value}")
 
 
 @dataclass(frozen=True)

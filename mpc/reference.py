@@ -7,20 +7,39 @@ when it runs ahead by more than a bound, so a push does not wind up a large corr
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from mpc.exceptions import MpcError
 
+# Largest command accepted: far beyond what the robot can track (about 1 m/s), small enough that
+# the reference a horizon ahead stays an ordinary number.
+MAX_COMMAND_SPEED_MPS = 5.0
+MAX_COMMAND_YAW_RATE_RADPS = 5.0
+
 
 @dataclass(frozen=True)
 class VelocityCommand:
-    """Base velocity in the heading (yaw-only) frame: forward vx, left vy, yaw rate."""
+    """Base velocity in the heading (yaw-only) frame: forward vx, left vy, yaw rate.
+
+    Raises:
+        MpcError: a component is not finite or beyond MAX_COMMAND_SPEED_MPS /
+            MAX_COMMAND_YAW_RATE_RADPS.
+    """
 
     vx_mps: float = 0.0
     vy_mps: float = 0.0
     yaw_rate_radps: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name, limit in (("vx_mps", MAX_COMMAND_SPEED_MPS), ("vy_mps", MAX_COMMAND_SPEED_MPS),
+                            ("yaw_rate_radps", MAX_COMMAND_YAW_RATE_RADPS)):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and abs(value) <= limit):
+                raise MpcError(f"velocity command {name} must be finite and within +-{limit}, "
+                               f"got {value!r}")
 
     def as_array(self) -> np.ndarray:
         return np.array([self.vx_mps, self.vy_mps, self.yaw_rate_radps])
@@ -47,10 +66,12 @@ class CommandProfile:
                 f"CommandProfile needs one start time per command "
                 f"({len(self.start_times_s)} times, {len(self.commands)} commands)"
             )
+        if not all(math.isfinite(t) for t in self.start_times_s):
+            raise MpcError(f"CommandProfile start times must be finite, got {self.start_times_s}")
         if list(self.start_times_s) != sorted(self.start_times_s) or self.start_times_s[0] != 0.0:
             raise MpcError(f"CommandProfile start times must rise from 0.0, got {self.start_times_s}")
-        if self.ramp_s < 0:
-            raise MpcError(f"CommandProfile ramp_s must be >= 0, got {self.ramp_s}")
+        if not (math.isfinite(self.ramp_s) and self.ramp_s >= 0):
+            raise MpcError(f"CommandProfile ramp_s must be finite and >= 0, got {self.ramp_s}")
 
     @classmethod
     def constant(cls, command: VelocityCommand, ramp_s: float = 0.5) -> CommandProfile:
@@ -81,7 +102,10 @@ def parse_command_profile(text: str, ramp_s: float = 0.5) -> CommandProfile:
             raise MpcError(
                 f"command profile segment {part!r} is not 't:vx,vy,yaw_rate' (e.g. '5:0.5,0,0')"
             ) from exc
-        cmds.append(VelocityCommand(vx, vy, wz))
+        try:
+            cmds.append(VelocityCommand(vx, vy, wz))
+        except MpcError as exc:
+            raise MpcError(f"command profile segment {part!r}: {exc}") from exc
     return CommandProfile(tuple(starts), tuple(cmds), ramp_s)
 
 

@@ -2,6 +2,11 @@
 physics step. Lockstep: the MPC sees the state at its tick and its plan applies from that instant,
 so results do not depend on wall time.
 
+Simulator health: MuJoCo resets the state to the model's reference pose when positions,
+velocities or accelerations become NaN, infinite or huge ("unstable QACC"), and counts it in
+`data.warning`. The loop reads those counters after every physics step; a reset ends the run with
+status "simulation_unstable" at the time of the last good step, like a fall.
+
 Each physics step uses MuJoCo's split step: `mj_step1` computes kinematics and bias forces of the
 current state, the low-level controller (sim.low_level) computes the joint torques from them, the
 physics hooks act (pushes), then `mj_step2` integrates. The plan's joint angles are interpolated
@@ -25,7 +30,7 @@ from mpc.reference import CommandProfile, VelocityCommand
 from robots.conventions import rotation_from_quat_wxyz
 from sim.contacts import foot_body_ids, foot_contact_forces
 from sim.disturbances import Push, PushDisturbance
-from sim.exceptions import SimConfigError
+from sim.exceptions import RunTerminated, SimConfigError
 from sim.hooks import PhysicsHook, TickHook
 from sim.low_level import JointPdGains, LowLevelController
 from sim.metrics import TickSeries
@@ -60,18 +65,36 @@ class LoopConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.duration_s <= 0:
-            raise SimConfigError(f"duration_s must be > 0, got {self.duration_s}")
-        if self.physics_dt_s <= 0 or self.mpc_rate_hz <= 0:
-            raise SimConfigError(
-                f"physics_dt_s ({self.physics_dt_s}) and mpc_rate_hz ({self.mpc_rate_hz}) must be > 0")
+        for name in ("duration_s", "physics_dt_s", "mpc_rate_hz", "torque_limit_nm",
+                     "fall_height_m", "fall_tilt_rad"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise SimConfigError(f"{name} must be a finite number > 0, got {value!r}",
+                                     fields=(name,))
         ratio = 1.0 / (self.mpc_rate_hz * self.physics_dt_s)
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise SimConfigError(
                 f"the MPC period 1/{self.mpc_rate_hz} Hz = {1 / self.mpc_rate_hz:.6g} s must be a whole "
-                f"number of physics steps of {self.physics_dt_s} s (ratio {ratio:.6g})")
-        if self.torque_limit_nm <= 0:
-            raise SimConfigError(f"torque_limit_nm must be > 0, got {self.torque_limit_nm}")
+                f"number of physics steps of {self.physics_dt_s} s (ratio {ratio:.6g})",
+                fields=("mpc_rate_hz", "physics_dt_s"))
+        if self.duration_s * self.mpc_rate_hz < 1.0 - 1e-9:
+            raise SimConfigError(
+                f"duration_s = {self.duration_s} s is shorter than one MPC tick "
+                f"(1/{self.mpc_rate_hz} Hz = {1 / self.mpc_rate_hz:.6g} s)",
+                fields=("duration_s", "mpc_rate_hz"))
+        noise = self.initial_joint_noise_rad
+        if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
+            raise SimConfigError(f"initial_joint_noise_rad must be a finite number >= 0, got {noise!r}",
+                                 fields=("initial_joint_noise_rad",))
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise SimConfigError(f"seed must be an int >= 0 (numpy seeds are non-negative), "
+                                 f"got {self.seed!r}", fields=("seed",))
+        for i, push in enumerate(self.pushes):
+            if push.start_s >= self.duration_s:
+                raise SimConfigError(
+                    f"push {i} starts at {push.start_s} s, at or after the end of the run "
+                    f"(duration_s = {self.duration_s} s): it would never act",
+                    fields=("pushes", "duration_s"))
 
     @property
     def steps_per_tick(self) -> int:
@@ -107,6 +130,19 @@ class TickRecord:
     extras: dict[str, float] = field(default_factory=dict)  # hooks add per-tick metrics here
 
 
+# MuJoCo's warnings whose check resets the state (mj_checkPos, mj_checkVel, mj_checkAcc).
+STATE_RESET_WARNINGS: tuple[mujoco.mjtWarning, ...] = (
+    mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+def simulator_warnings(data: mujoco.MjData) -> dict[str, int]:
+    """MuJoCo's non-zero warning counters ("mjWARN_BADQACC" -> count) since the last reset."""
+    numbers = data.warning.number
+    return {name: int(numbers[int(w)]) for name, w in mujoco.mjtWarning.__members__.items()
+            if name.startswith("mjWARN_") and numbers[int(w)]}
+
+
 @dataclass
 class LoopOutcome:
     """How a run ended, and its per-tick scalars (`series`, see `sim.metrics.TickSeries`)."""
@@ -114,7 +150,10 @@ class LoopOutcome:
     series: TickSeries = field(default_factory=TickSeries)
     fell: bool = False
     fall_time_s: float | None = None
-    status: str = "running"  # finished | fell | exception: ... | interrupted
+    status: str = "running"  # finished | fell | simulation_unstable | interrupted | terminated | exception: ...
+    simulation_unstable: bool = False
+    unstable_time_s: float | None = None  # the last good step before MuJoCo reset the state
+    simulator_warnings: dict[str, int] = field(default_factory=dict)
     sim_time_s: float = 0.0
     wall_time_s: float = 0.0
     physics_wall_time_s: float = 0.0
@@ -163,6 +202,9 @@ class ClosedLoop:
         self._vel_sum, self._yaw_rate_sum, self._n_sum = np.zeros(3), 0.0, 0
         self._t_wall0 = 0.0
         self._ended = False
+        self._warning_numbers = self.data.warning.number  # a view: MuJoCo updates it in place
+        self._reset_warning_index = [int(w) for w in STATE_RESET_WARNINGS]
+        self._last_good_time_s = 0.0
         self.last_outcome: LoopOutcome | None = None
 
     def reset(self, seed: int | None = None) -> None:
@@ -182,6 +224,7 @@ class ClosedLoop:
         self._vel_sum, self._yaw_rate_sum, self._n_sum = np.zeros(3), 0.0, 0
         self._t_wall0 = time.perf_counter()
         self._ended = False
+        self._last_good_time_s = float(self.data.time)
         self.last_outcome = LoopOutcome()
 
     @property
@@ -192,9 +235,11 @@ class ClosedLoop:
 
     @property
     def done(self) -> bool:
-        """True once the configured duration is reached, the robot fell or the run ended."""
+        """True once the configured duration is reached, the robot fell, the simulation became
+        unstable or the run ended."""
         outcome = self.outcome
-        return self._ended or outcome.fell or self._tick >= self.config.n_ticks
+        return (self._ended or outcome.fell or outcome.simulation_unstable
+                or self._tick >= self.config.n_ticks)
 
     # ---- measurements ------------------------------------------------------------------------
     def _fallen(self, pitch_rad: float, roll_rad: float) -> bool:
@@ -216,7 +261,8 @@ class ClosedLoop:
         forces = plan.us[k][:, ix.FORCES].reshape(n_steps, ix.N_FEET, 3)
         return q_ref, qd_ref, forces, plan.contact[k]
 
-    def _physics_step(self, refs: tuple[np.ndarray, ...], step: int) -> None:
+    def _physics_step(self, refs: tuple[np.ndarray, ...], step: int) -> bool:
+        """One physics step; False when MuJoCo found the state unstable and reset it."""
         d = self.data
         mujoco.mj_step1(self.model, d)
         q_ref, qd_ref, forces, stance = refs
@@ -224,6 +270,11 @@ class ClosedLoop:
         for hook in self.physics_hooks:
             hook.before_physics_step(self.model, d)
         mujoco.mj_step2(self.model, d)
+        numbers = self._warning_numbers
+        if any(numbers[i] for i in self._reset_warning_index):
+            return False
+        self._last_good_time_s = float(d.time)
+        return True
 
     # ---- the loop ----------------------------------------------------------------------------
     def step(self) -> TickRecord | None:
@@ -267,7 +318,10 @@ class ClosedLoop:
         refs = self._tick_references(plan, float(d.time), cfg.steps_per_tick)
         self.low_level.check_references(*refs)
         for step in range(cfg.steps_per_tick):
-            self._physics_step(refs, step)
+            if not self._physics_step(refs, step):
+                outcome.simulation_unstable, outcome.status = True, "simulation_unstable"
+                outcome.unstable_time_s = self._last_good_time_s
+                break
             vel_sum += d.qvel[0:3]
             # world yaw rate = third row of R times omega_body (R from the step's kinematics,
             # computed by mj_step1 at the start of the step)
@@ -288,8 +342,12 @@ class ClosedLoop:
         return record
 
     def finish(self, status: str | None = None) -> LoopOutcome:
-        """End the run: set its status (default: "finished", or "fell"), fill the times and let
-        every tick hook close its outputs. Idempotent."""
+        """End the run: set its status (default: "finished", "fell" or "simulation_unstable"),
+        fill the times and let every tick hook close its outputs. Idempotent.
+
+        Every hook's `on_end` runs even when an earlier one raises; the first error is raised
+        after all of them.
+        """
         outcome = self.outcome
         if self._ended:
             return outcome
@@ -298,17 +356,26 @@ class ClosedLoop:
             outcome.status = status
         elif outcome.status == "running":
             outcome.status = "fell" if outcome.fell else "finished"
-        outcome.sim_time_s = float(self.data.time)
+        outcome.sim_time_s = (self._last_good_time_s if outcome.simulation_unstable
+                              else float(self.data.time))
+        outcome.simulator_warnings = simulator_warnings(self.data)
         outcome.wall_time_s = time.perf_counter() - self._t_wall0
+        first_error: BaseException | None = None
         for hook in self.hooks:
-            hook.on_end(self, outcome)
+            try:
+                hook.on_end(self, outcome)
+            except BaseException as exc:  # noqa: BLE001 - re-raised below, after every hook
+                first_error = first_error or exc
+        if first_error is not None:
+            raise first_error
         return outcome
 
     def run(self) -> LoopOutcome:
-        """`step()` to the configured duration or a fall, then `finish()`.
+        """`step()` to the configured duration, a fall or an unstable simulation, then `finish()`.
 
         A controller exception ends the run with status "exception: ..." after the hooks have
-        closed their outputs, then propagates; Ctrl-C ends it with status "interrupted".
+        closed their outputs, then propagates; Ctrl-C ends it with status "interrupted", SIGTERM
+        or SIGHUP (as `RunTerminated`, see `experiments.signals`) with "terminated".
         """
         if self.last_outcome is None or self._ended:
             self.reset()
@@ -318,6 +385,9 @@ class ClosedLoop:
                 pass
         except KeyboardInterrupt:
             status = "interrupted"
+            raise
+        except RunTerminated:
+            status = "terminated"
             raise
         except Exception as exc:
             status = f"exception: {type(exc).__name__}: {exc}"

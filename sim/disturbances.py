@@ -25,11 +25,14 @@ class Push:
     force_world_n: tuple[float, float, float]
 
     def __post_init__(self) -> None:
-        if self.start_s < 0 or self.duration_s <= 0:
+        if not (np.isfinite(self.start_s) and np.isfinite(self.duration_s)
+                and self.start_s >= 0 and self.duration_s > 0):
             raise SimConfigError(
-                f"push needs start_s >= 0 and duration_s > 0, got {self.start_s}, {self.duration_s}")
+                f"push needs finite start_s >= 0 and duration_s > 0, got {self.start_s}, "
+                f"{self.duration_s}", fields=("pushes",))
         if len(self.force_world_n) != 3 or not np.all(np.isfinite(self.force_world_n)):
-            raise SimConfigError(f"push force must be 3 finite numbers, got {self.force_world_n}")
+            raise SimConfigError(f"push force must be 3 finite numbers, got {self.force_world_n}",
+                                 fields=("pushes",))
 
     def active(self, time_s: float) -> bool:
         return self.start_s <= time_s < self.start_s + self.duration_s

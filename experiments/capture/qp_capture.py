@@ -100,12 +100,16 @@ class Capture:
 
 # ---- file format ------------------------------------------------------------------------------
 def save_captured_qp(entry: CapturedQp, path: Path) -> None:
-    """Write one tick in the quadmpc layout, its context arrays beside the QP."""
+    """Write one tick in the quadmpc layout, its context arrays beside the QP (under a temporary
+    name, renamed when complete)."""
+    from experiments.outputs import atomic_path
+
     extras = {name: getattr(entry, name) for name in _CONTEXT_ARRAYS}
     extras.update({name: getattr(entry, name) for name in _OPTIONAL_DUALS
                    if getattr(entry, name) is not None})
-    save_qp(entry.qp, path, layout="quadmpc", extras=extras,
-            metadata={"tick": entry.tick, "time_s": entry.time_s, "horizon": entry.horizon})
+    with atomic_path(path) as tmp:
+        save_qp(entry.qp, tmp, layout="quadmpc", extras=extras,
+                metadata={"tick": entry.tick, "time_s": entry.time_s, "horizon": entry.horizon})
 
 
 def load_captured_qp(path: str | Path) -> CapturedQp:
@@ -145,15 +149,17 @@ class QpCaptureHook:
     """Loop hook saving every `every_n_ticks`-th tick's QP and context into `directory`.
 
     It only reads the tick record (never changes the physics or the controller). index.json is
-    rewritten every few captures and at the end, so an interrupted run is still loadable.
+    rewritten every few captures and at the end, so an interrupted run is still loadable; every
+    file is written under a temporary name and renamed when complete.
 
     Args:
-        directory: the capture folder (created; existing qp_*.npz files there are replaced).
+        directory: the capture folder (created); an earlier capture's qp_*.npz files there are
+            removed at the first captured tick, so a run that never starts leaves them.
         every_n_ticks: capture decimation (1: every tick).
         metadata: extra JSON-able provenance for index.json (run config, seed, ...).
 
     Raises:
-        CaptureError: every_n_ticks < 1.
+        CaptureError: every_n_ticks < 1, or `directory` is not a folder that can be created.
     """
 
     def __init__(self, directory: str | Path, every_n_ticks: int = 1,
@@ -166,11 +172,23 @@ class QpCaptureHook:
         self.entries: list[dict[str, Any]] = []
         self._previous_z: np.ndarray | None = None
         self._horizon: int | None = None
-        self.directory.mkdir(parents=True, exist_ok=True)
-        for stale in self.directory.glob("qp_*.npz"):
-            stale.unlink()
+        self._stale_removed = False
+        if self.directory.exists() and not self.directory.is_dir():
+            raise CaptureError(f"{self.directory}: is a file, not a capture folder")
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise CaptureError(f"{self.directory}: cannot create the capture folder ({exc})") from exc
+
+    def _remove_stale(self) -> None:
+        """The run has started: an earlier capture's files would mix with this one's."""
+        if not self._stale_removed:
+            for stale in self.directory.glob("qp_*.npz"):
+                stale.unlink()
+            self._stale_removed = True
 
     def on_tick(self, loop: Any, record: Any) -> None:
+        self._remove_stale()
         plan = record.plan
         z = StageLayout(len(plan.us)).stack(plan.xs, plan.us)
         if record.tick % self.every_n_ticks == 0:
@@ -202,6 +220,7 @@ class QpCaptureHook:
             self.write_index()
 
     def on_end(self, loop: Any, outcome: Any) -> None:
+        self._remove_stale()
         self.metadata["loop_status"] = getattr(outcome, "status", None)
         self.write_index()
 
@@ -213,9 +232,9 @@ class QpCaptureHook:
                  "horizon": self._horizon, "every_n_ticks": self.every_n_ticks,
                  "provenance": provenance(int(self.metadata.get("seed", 0))),
                  "metadata": to_jsonable(self.metadata), "entries": self.entries}
-        path = self.directory / INDEX_FILE
-        path.write_text(json.dumps(index, indent=1))
-        return path
+        from experiments.outputs import write_json
+
+        return write_json(self.directory / INDEX_FILE, index, indent=1)
 
 
 # ---- loading, export, replay ------------------------------------------------------------------

@@ -10,9 +10,9 @@ plots. The emulator's inequality rows and bounds are labelled extensions (not on
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
+from experiments.cli.arg_types import positive_int, positive_int_list
 from experiments.cli.options import add_scenario_arguments, scenario_from_args
 
 
@@ -21,9 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma-separated: osqp, neuro (= neuro-fixed), neuro-float, pipg, clarabel")
     parser.add_argument("--reference", default="osqp", choices=["osqp", "clarabel", "none"],
                         help="shadow reference solving every tick's QP (none: pure speed runs)")
-    parser.add_argument("--iterations", type=int, default=None,
+    parser.add_argument("--iterations", type=positive_int, default=None,
                         help="PIPG iterations per tick for neuro/pipg (default: the emulator's)")
-    parser.add_argument("--sweep-iterations", default=None, metavar="N1,N2,...",
+    parser.add_argument("--sweep-iterations", type=positive_int_list, default=None,
+                        metavar="N1,N2,...",
                         help="run the fixed-point emulator at each iteration budget instead of "
                              "--solvers, e.g. 20,55,100,300")
     parser.add_argument("--out", type=Path, default=Path("runs/compare"), help="output folder")
@@ -33,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from experiments.cli.options import naming
+    from experiments.exceptions import ConfigError
+    from experiments.outputs import prepare_output_dir
     from experiments.runs.compare import (
         CompareConfig,
         format_table,
@@ -41,23 +45,21 @@ def run(args: argparse.Namespace) -> int:
         run_compare,
     )
     from experiments.runs.walk import WalkConfig
-    from mpc.exceptions import MpcError
-    from qp.exceptions import QpError
-    from sim.exceptions import SimError
 
-    try:
-        mpc, loop, command = scenario_from_args(args)
-        if args.sweep_iterations:
-            budgets = [int(b) for b in args.sweep_iterations.split(",") if b.strip()]
-            if not budgets or min(budgets) < 1:
-                raise ValueError("--sweep-iterations needs positive integers")
-            runs = tuple(replace(parse_solver_spec("neuro", b), label=f"neuro-fixed-{b}it")
-                         for b in budgets)
-        else:
+    mpc, loop, command = scenario_from_args(args)
+    if args.sweep_iterations:
+        runs = tuple(replace(parse_solver_spec("neuro", b), label=f"neuro-fixed-{b}it")
+                     for b in args.sweep_iterations)
+    else:
+        with naming("--solvers"):
             runs = tuple(parse_solver_spec(s, args.iterations) for s in args.solvers.split(","))
-    except (MpcError, QpError, SimError, ValueError) as exc:
-        print(f"quadmpc compare: {exc}", file=sys.stderr)
-        return 2
+    labels = [r.label for r in runs]
+    repeated = sorted({label for label in labels if labels.count(label) > 1})
+    if repeated:
+        option = "--sweep-iterations" if args.sweep_iterations else "--solvers"
+        raise ConfigError(f"{option}: {', '.join(repeated)} given twice (each run writes the "
+                          f"folder of its label)")
+    prepare_output_dir(args.out, option="--out")
     scenario = WalkConfig(mpc=mpc, loop=loop, command=command, record=not args.no_record,
                           progress=not args.no_progress)
     config = CompareConfig(scenario=scenario, solvers=runs, reference=args.reference,

@@ -3,6 +3,11 @@ with `add_arguments(parser)` and `run(args) -> int`, and keeps heavy imports ins
 
 A command module that fails to import is an error of the whole command line, never a command
 that silently goes missing.
+
+Every error reaches the user as one line naming the input, never as a traceback (`--debug`
+shows it): exit code 2 for bad input (a parse error, or an input error class below raised by a
+command, e.g. `ConfigError`), 1 for a run that failed, 130 for Ctrl-C and 128 + the signal
+number for SIGTERM / SIGHUP, which end a run like Ctrl-C (its summary and recording written).
 """
 
 from __future__ import annotations
@@ -11,6 +16,10 @@ import argparse
 import importlib
 import sys
 from types import ModuleType
+
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "walk": ("experiments.cli.walk", "closed-loop walk in MuJoCo under MPC"),
@@ -22,7 +31,38 @@ BENCH_COMMANDS: dict[str, tuple[str, str]] = {
     "loop": ("experiments.cli.bench_loop", "per-tick time breakdown of the closed loop"),
     "solver": ("experiments.cli.bench_solver", "emulator iteration time vs bare mat-vecs"),
     "qp": ("experiments.cli.bench_qp", "the paper's QP benchmark on our MPC QPs"),
+    "soak": ("experiments.cli.bench_soak", "resident memory over a long recorded walk"),
 }
+
+
+class _ParseError(Exception):
+    """A command-line parse error, already worded for the user."""
+
+
+class OneLineErrorParser(argparse.ArgumentParser):
+    """argparse with parse errors as one line (the option and what is wrong), exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise _ParseError(f"{self.prog}: error: {message} (see {self.prog} --help)")
+
+
+def _input_errors() -> tuple[type[BaseException], ...]:
+    """Error classes that mean bad input (exit 2) wherever a command raises them."""
+    from experiments.exceptions import (
+        BenchQpError,
+        CaptureError,
+        ConfigError,
+        RecordingFileError,
+    )
+    from qp.exceptions import QPFormatError
+
+    return (ConfigError, CaptureError, BenchQpError, RecordingFileError, QPFormatError)
+
+
+def one_line(exc: BaseException) -> str:
+    """The exception's message on one line (its type name when it has none)."""
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
 
 
 def _add(subparsers: argparse._SubParsersAction, name: str, module_name: str,
@@ -31,14 +71,17 @@ def _add(subparsers: argparse._SubParsersAction, name: str, module_name: str,
     parser = subparsers.add_parser(name, help=help_text, description=module.__doc__,
                                    formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     module.add_arguments(parser)
+    parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the traceback of an error")
     parser.set_defaults(_run=module.run)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="quadmpc",
         description="Closed-loop quadruped MPC testbed: OSQP vs a Loihi 2 PIPG emulator.",
     )
+    parser.add_argument("--debug", action="store_true", help="show the traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (module_name, help_text) in COMMANDS.items():
         _add(sub, name, module_name, help_text)
@@ -49,13 +92,44 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def _say(text: str) -> None:
+    """Print to stderr; a closed terminal (SIGHUP, a dropped SSH session) is not an error."""
     try:
-        return int(args._run(args) or 0)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+        print(text, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+    except _ParseError as exc:
+        _say(str(exc))
+        return EXIT_BAD_INPUT
+    from experiments.signals import terminate_on_signals
+    from sim.exceptions import RunTerminated
+
+    prog = " ".join(["quadmpc", args.command] + ([args.bench_command]
+                                                 if args.command == "bench" else []))
+    debug = bool(getattr(args, "debug", False))
+    with terminate_on_signals():
+        try:
+            return int(args._run(args) or 0)
+        except KeyboardInterrupt:
+            _say(f"{prog}: interrupted")
+            return EXIT_INTERRUPTED
+        except RunTerminated as exc:
+            _say(f"{prog}: {exc}")
+            return 128 + exc.signal_number
+        except Exception as exc:
+            if debug:
+                raise
+            if isinstance(exc, _input_errors()):
+                _say(f"{prog}: error: {one_line(exc)}")
+                return EXIT_BAD_INPUT
+            _say(f"{prog}: failed: {type(exc).__name__}: {one_line(exc)} "
+                 f"(--debug shows the traceback)")
+            return EXIT_FAILED
 
 
 if __name__ == "__main__":

@@ -4,70 +4,120 @@ the run's configuration dataclasses. Errors name the option."""
 from __future__ import annotations
 
 import argparse
+import contextlib
+from collections.abc import Iterator
 from typing import Any
 
+from experiments.cli.arg_types import (
+    finite_float,
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int,
+)
 from experiments.runs.solver_settings import neuro_settings, osqp_settings
+
+# LoopConfig fields -> the options that set them (errors about a field name its option).
+LOOP_FIELD_OPTIONS = {"duration_s": "--duration", "physics_dt_s": "--physics-dt",
+                      "mpc_rate_hz": "--mpc-hz", "pushes": "--push", "seed": "--seed",
+                      "initial_joint_noise_rad": "--initial-joint-noise"}
+
+
+@contextlib.contextmanager
+def naming(option: str) -> Iterator[None]:
+    """Library errors raised while building a configuration from `option` become one
+    ConfigError that names it."""
+    from experiments.exceptions import ConfigError, ExperimentError
+    from mpc.exceptions import MpcError
+    from qp.exceptions import QpError
+    from sim.exceptions import SimError
+
+    try:
+        yield
+    except ConfigError:
+        raise
+    except (ExperimentError, MpcError, QpError, SimError, ValueError) as exc:
+        raise ConfigError(f"{option}: {exc}") from exc
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     """What the robot is asked to do, and how it is run."""
     g = parser.add_argument_group("scenario")
     g.add_argument("--gait", default="trot", choices=["trot", "stand"], help="contact schedule")
-    g.add_argument("--vx", type=float, default=0.5, help="forward velocity command [m/s]")
-    g.add_argument("--vy", type=float, default=0.0, help="lateral velocity command [m/s]")
-    g.add_argument("--yaw-rate", type=float, default=0.0, help="yaw rate command [rad/s]")
+    g.add_argument("--vx", type=finite_float, default=0.5, help="forward velocity command [m/s]")
+    g.add_argument("--vy", type=finite_float, default=0.0, help="lateral velocity command [m/s]")
+    g.add_argument("--yaw-rate", type=finite_float, default=0.0, help="yaw rate command [rad/s]")
     g.add_argument("--command-profile", default=None, metavar="T:VX,VY,WZ;...",
                    help="piecewise-constant command profile, overrides --vx/--vy/--yaw-rate, "
                         "e.g. '0:0.5,0,0;5:0,0,0.5'")
-    g.add_argument("--duration", type=float, default=10.0, help="simulated time [s]")
+    g.add_argument("--duration", type=positive_float, default=10.0, help="simulated time [s]")
     g.add_argument("--push", action="append", default=[], metavar="START,DUR,FX,FY,FZ",
                    help="external force on the base [s, s, N, N, N]; repeatable, e.g. 5,0.1,0,150,0")
-    g.add_argument("--seed", type=int, default=0, help="seed of every random choice")
-    g.add_argument("--initial-joint-noise", type=float, default=0.0,
+    g.add_argument("--seed", type=nonnegative_int, default=0, help="seed of every random choice")
+    g.add_argument("--initial-joint-noise", type=nonnegative_float, default=0.0,
                    help="std of a seeded perturbation of the initial joint angles [rad]")
     m = parser.add_argument_group("controller")
-    m.add_argument("--horizon", type=int, default=25, help="MPC stages N")
-    m.add_argument("--stage-dt", type=float, default=0.02, help="MPC stage duration [s]")
-    m.add_argument("--mpc-hz", type=float, default=50.0, help="MPC rate [Hz]")
-    m.add_argument("--physics-dt", type=float, default=0.001, help="MuJoCo step [s]")
-    m.add_argument("--mu", type=float, default=0.5, help="friction coefficient of the MPC's cone")
-    m.add_argument("--kp", type=float, default=150.0, help="joint PD stiffness [N m/rad]")
-    m.add_argument("--kd", type=float, default=4.0, help="joint PD damping [N m s/rad]")
+    m.add_argument("--horizon", type=positive_int, default=25, help="MPC stages N")
+    m.add_argument("--stage-dt", type=positive_float, default=0.02, help="MPC stage duration [s]")
+    m.add_argument("--mpc-hz", type=positive_float, default=50.0, help="MPC rate [Hz]")
+    m.add_argument("--physics-dt", type=positive_float, default=0.001, help="MuJoCo step [s]")
+    m.add_argument("--mu", type=positive_float, default=0.5, help="friction coefficient of the MPC's cone")
+    m.add_argument("--kp", type=nonnegative_float, default=150.0, help="joint PD stiffness [N m/rad]")
+    m.add_argument("--kd", type=nonnegative_float, default=4.0, help="joint PD damping [N m s/rad]")
     o = parser.add_argument_group("output")
     o.add_argument("--no-record", action="store_true", help="do not write a Rerun recording")
     o.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
 def scenario_from_args(args: argparse.Namespace):
-    """(MpcConfig, LoopConfig, CommandProfile) from parsed options; errors name the option."""
+    """(MpcConfig, LoopConfig, CommandProfile) from parsed options; errors name the option.
+
+    Raises:
+        ConfigError: naming the option(s) whose value the configuration rejects.
+    """
     from mpc.controller import MpcConfig
     from mpc.gait import make_gait
     from mpc.reference import CommandProfile, VelocityCommand, parse_command_profile
     from sim.closed_loop import LoopConfig
     from sim.disturbances import parse_push
+    from sim.exceptions import SimConfigError
     from sim.low_level import JointPdGains
 
     if args.command_profile:
-        command = parse_command_profile(args.command_profile)
+        with naming("--command-profile"):
+            command = parse_command_profile(args.command_profile)
     else:
-        command = CommandProfile.constant(VelocityCommand(args.vx, args.vy, args.yaw_rate))
-    mpc = MpcConfig(horizon=args.horizon, stage_dt_s=args.stage_dt, friction_coefficient=args.mu,
-                    gait=make_gait(args.gait))
-    loop = LoopConfig(duration_s=args.duration, physics_dt_s=args.physics_dt,
-                      mpc_rate_hz=args.mpc_hz, pushes=tuple(parse_push(p) for p in args.push),
-                      seed=args.seed, initial_joint_noise_rad=args.initial_joint_noise,
-                      gains=JointPdGains(args.kp, args.kd))
+        with naming("--vx/--vy/--yaw-rate"):
+            command = CommandProfile.constant(VelocityCommand(args.vx, args.vy, args.yaw_rate))
+    with naming("--horizon/--stage-dt/--mu/--gait"):
+        mpc = MpcConfig(horizon=args.horizon, stage_dt_s=args.stage_dt, friction_coefficient=args.mu,
+                        gait=make_gait(args.gait))
+    pushes = []
+    for text in args.push:
+        with naming(f"--push {text}"):
+            pushes.append(parse_push(text))
+    with naming("--kp/--kd"):
+        gains = JointPdGains(args.kp, args.kd)
+    try:
+        loop = LoopConfig(duration_s=args.duration, physics_dt_s=args.physics_dt,
+                          mpc_rate_hz=args.mpc_hz, pushes=tuple(pushes),
+                          seed=args.seed, initial_joint_noise_rad=args.initial_joint_noise,
+                          gains=gains)
+    except SimConfigError as exc:
+        options = "/".join(LOOP_FIELD_OPTIONS[f] for f in exc.fields if f in LOOP_FIELD_OPTIONS)
+        with naming(options or "scenario"):
+            raise
     return mpc, loop, command
 
 
 def add_solver_arguments(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("solver settings")
-    g.add_argument("--osqp-eps", type=float, default=None,
+    g.add_argument("--osqp-eps", type=nonnegative_float, default=None,
                    help="OSQP eps_abs = eps_rel (default: the adapter's control-loop setting)")
-    g.add_argument("--osqp-max-iter", type=int, default=None, help="OSQP iteration cap")
+    g.add_argument("--osqp-max-iter", type=positive_int, default=None, help="OSQP iteration cap")
     g.add_argument("--precision", choices=["fixed", "float"], default="fixed",
                    help="neuro: fixed = Loihi 2 integer arithmetic, float = its float64 twin")
-    g.add_argument("--iterations", type=int, default=None,
+    g.add_argument("--iterations", type=positive_int, default=None,
                    help="neuro/pipg: PIPG iterations per tick (timesteps = 2 x iterations)")
 
 

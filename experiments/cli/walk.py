@@ -7,7 +7,6 @@ Defaults: trot forward at 0.5 m/s for 10 s, horizon 25 stages of 0.02 s, MPC at 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from experiments.cli.options import (
@@ -63,29 +62,31 @@ def format_summary(summary: dict) -> str:
         lines.append(f"{label:<22}p50 {s['p50']:.2f}  p99 {s['p99']:.2f}  max {s['max']:.2f} ms")
     if summary.get("fall_time_s") is not None:
         lines.append(f"{'fall time':<22}{summary['fall_time_s']:.2f} s")
+    if summary.get("simulation_unstable"):
+        lines.append(f"{'simulation unstable':<22}after {summary['unstable_time_s']:.3f} s "
+                     f"(MuJoCo reset the state: {summary['simulator_warnings']})")
     return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
+    from experiments.cli.options import naming
+    from experiments.outputs import prepare_output_dir
     from experiments.runs.walk import WalkConfig, run_walk
-    from mpc.exceptions import MpcError
-    from qp.exceptions import QpError
-    from sim.exceptions import SimError
 
-    try:
-        mpc, loop, command = scenario_from_args(args)
+    mpc, loop, command = scenario_from_args(args)
+    with naming("--solver settings"):
         settings = solver_settings_from_args(args.solver, args)
-    except (MpcError, QpError, SimError, ValueError) as exc:
-        print(f"quadmpc walk: {exc}", file=sys.stderr)
-        return 2
     config = WalkConfig(mpc=mpc, loop=loop, command=command, solver=args.solver,
                         solver_settings=settings, output_dir=args.out, record=not args.no_record,
                         progress=not args.no_progress, name=f"walk-{args.solver}",
                         reference=args.reference)
+    # everything is validated: now check where the outputs go, before anything runs
+    prepare_output_dir(args.out, option="--out")
     hooks = ()
     if args.capture is not None:
         from experiments.capture.qp_capture import QpCaptureHook
 
+        prepare_output_dir(args.capture, option="--capture")
         hooks = (QpCaptureHook(args.capture, metadata={"seed": args.seed}),)
     result = run_walk(config, extra_hooks=hooks)
     print(format_summary(result.summary))
@@ -94,5 +95,4 @@ def run(args: argparse.Namespace) -> int:
         print(f"captured QPs: {args.capture}")
     if result.recording_path:
         print(f"recording: {result.recording_path}  (view: rerun {result.recording_path})")
-    return 1 if result.summary["fell"] else 0
-
+    return 1 if result.summary["fell"] or result.summary["simulation_unstable"] else 0

@@ -29,16 +29,22 @@ The default blueprint (`recording_blueprint`) is sent at the first batch and aga
 if new metric groups appeared. `close` flushes and disconnects the stream, which writes the
 RRD footer: `rerun rrd verify FILE` (rerun 0.41; footers checked by default) accepts the
 file afterwards. Read it back with `recording.reader` or `rerun.chunk.RrdReader`.
+
+The stream writes to a temporary file beside the target (`experiments.outputs.partial_path`),
+renamed to `path` once the footer is written: a run that fails before its end or is killed never
+truncates an earlier recording at `path`. If the file cannot be finished (disk full: Rerun's
+writer thread stops and the final flush fails), `close` removes the temporary file and raises
+`OutputError`.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import re
-import signal
 import threading
 import uuid
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
@@ -47,7 +53,8 @@ import mujoco
 import numpy as np
 import rerun as rr
 
-from experiments.exceptions import RecorderClosedError, RecordingInputError
+from experiments.exceptions import OutputError, RecorderClosedError, RecordingInputError
+from experiments.outputs import partial_path
 from experiments.recording.blueprint import (
     CONTACTS_ROOT,
     EVENTS_ENTITY,
@@ -58,6 +65,7 @@ from experiments.recording.blueprint import (
     metric_group,
 )
 from experiments.recording.robot_mirror import RobotMirror
+from experiments.signals import signals_deferred
 
 APPLICATION_ID = "quadmpc"
 SIM_TIME_TIMELINE = "sim_time"
@@ -79,6 +87,10 @@ _MEASURED_FORCE_RGBA = np.array([255, 80, 40, 255], dtype=np.uint8)
 _STANCE_RGBA = np.array([40, 200, 80, 255], dtype=np.uint8)
 _SWING_RGBA = np.array([150, 150, 150, 255], dtype=np.uint8)
 _FOOT_POINT_RADIUS_M = 0.02
+# The final flush waits at most this long: on a full disk Rerun's file writer stops and an
+# unbounded flush can wait forever.
+FLUSH_TIMEOUT_S = 60.0
+_ABANDONED_STREAMS: list[rr.RecordingStream] = []  # streams whose file writer hung (never dropped)
 
 
 def seconds_to_ns(time_s: float) -> int:
@@ -159,25 +171,6 @@ class _TimedRows:
         return indexes, values
 
 
-@contextlib.contextmanager
-def _sigint_deferred() -> Iterator[None]:
-    """Hold SIGINT for the duration of the block, then deliver it (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    received: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        if received:
-            if callable(previous):
-                previous(signal.SIGINT, None)
-            else:
-                raise KeyboardInterrupt
-
-
 def _time_columns(times_ns: np.ndarray, ticks: np.ndarray) -> list[rr.TimeColumn]:
     """The two timelines for these rows. Copies: pyarrow wraps numpy memory without copying
     and Rerun serialises later, so a view of a reused buffer would be overwritten."""
@@ -196,7 +189,8 @@ class RunRecorder:
     "interrupted". The loop closes explicitly with "fell" when the robot falls.
 
     Args:
-        path: the `.rrd` file to write (parent directories are created).
+        path: the `.rrd` file to write (parent directories are created); it appears there at
+            `close`, written meanwhile under a temporary name.
         mj_model: the simulated model; its bodies and geoms are mirrored in 3D.
         run_name: the recording's name in the viewer.
         config: the run's configuration, shown as a markdown table.
@@ -233,8 +227,9 @@ class RunRecorder:
         self._closed = False
         self.status: str | None = None
 
+        self._partial_path = partial_path(self.path)
         self._stream = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
-        self._stream.save(self.path)
+        self._stream.save(self._partial_path)
         self._stream.send_recording_name(run_name)
 
         self._robot = RobotMirror(mj_model, capacity_frames=self.batch_ticks)
@@ -452,10 +447,11 @@ class RunRecorder:
     def flush(self) -> None:
         """Send every buffer now (the loop need not call this; `log_tick` and `close` do).
 
-        Ctrl-C is deferred until the buffers are sent and emptied: an interrupt between sending
-        a column and clearing it would otherwise send that batch twice at close.
+        Ctrl-C, SIGTERM and SIGHUP are deferred until the buffers are sent and emptied: an
+        interrupt between sending a column and clearing it would otherwise send that batch twice
+        at close.
         """
-        with _sigint_deferred():
+        with signals_deferred():
             self._flush()
 
     def _flush(self) -> None:
@@ -569,14 +565,39 @@ class RunRecorder:
 
         Returns:
             The path of the finished `.rrd` file.
+
+        Raises:
+            OutputError: the file could not be finished (disk full, write error); the
+                temporary file is removed and nothing is written at `path`.
         """
         if self._closed:
             return self.path
         self._closed = True
         self.status = status
-        with _sigint_deferred():  # a second Ctrl-C must not leave the file without its footer
-            self._finish(status)
+        with signals_deferred():  # a second signal must not leave the file without its footer
+            try:
+                self._finish(status)
+                os.replace(self._partial_path, self.path)
+            except (RuntimeError, OSError) as exc:  # Rerun reports a dead file writer as RuntimeError
+                with contextlib.suppress(OSError):
+                    self._partial_path.unlink()
+                raise OutputError(f"{self.path}: the recording could not be written ({exc})") from exc
         return self.path
+
+    def discard(self) -> None:
+        """Close without keeping anything: the temporary file is removed, `path` untouched (for
+        a run that fails before its first tick)."""
+        if self._closed:
+            return
+        self._closed = True
+        self.status = "discarded"
+        with signals_deferred():
+            try:
+                with contextlib.suppress(Exception):  # discarding: a broken stream changes nothing
+                    self._disconnect()
+            finally:
+                with contextlib.suppress(OSError):
+                    self._partial_path.unlink()
 
     def _finish(self, status: str) -> None:
         try:
@@ -587,9 +608,34 @@ class RunRecorder:
             self._stream.log(RUN_INFO_ENTITY, rr.TextDocument(self._info_markdown(status),
                                                               media_type=rr.MediaType.MARKDOWN),
                              static=True)
-            self._stream.flush()
+            self._stream.flush(timeout_sec=FLUSH_TIMEOUT_S)
         finally:
-            self._stream.disconnect()  # writes the RRD footer and closes the file
+            self._disconnect()
+
+    def _disconnect(self) -> None:
+        """Write the RRD footer and close the file. After Rerun's file writer died (disk full),
+        `disconnect` can wait forever for it (rerun-sdk 0.46); it then runs in a daemon thread
+        given FLUSH_TIMEOUT_S, and the recording counts as not written."""
+        done = threading.Event()
+        errors: list[BaseException] = []
+
+        def disconnect() -> None:
+            try:
+                self._stream.disconnect()
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
+                errors.append(exc)
+            finally:
+                done.set()
+
+        threading.Thread(target=disconnect, name="rrd-disconnect", daemon=True).start()
+        if not done.wait(FLUSH_TIMEOUT_S):
+            # Rerun's exit handler would wait on the same stream forever: drop it, and keep the
+            # stream referenced so that no destructor runs (and waits) before the process ends.
+            rr.unregister_shutdown()
+            _ABANDONED_STREAMS.append(self._stream)
+            raise RuntimeError(f"Rerun did not close the file within {FLUSH_TIMEOUT_S:g} s")
+        if errors:
+            raise errors[0]
 
     def __enter__(self) -> Self:
         return self

@@ -93,40 +93,66 @@ def _row(label: str, run: SolverRun, s: dict) -> dict[str, Any]:
 
 
 def run_compare(config: CompareConfig) -> dict[str, Any]:
-    """Run every solver on the scenario; write and return the combined summary."""
+    """Run every solver on the scenario; write and return the combined summary.
+
+    The combined summary.json and summary.csv are written on every exit path (with the runs
+    done so far and `status`: "finished", or the status of the run that ended it early).
+    """
+    import io
+
+    from experiments.outputs import prepare_output_dir, write_json, write_text
     from experiments.runs.provenance import provenance, to_jsonable
+    from experiments.signals import signals_deferred
     from sim.metrics import EXTRAS_PREFIX, tracking_series
 
-    out = Path(config.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_output_dir(config.output_dir, option="output folder")
     runs, rows, series = [], [], {}
-    for run in config.solvers:
-        walk_cfg = replace(config.scenario, solver=run.solver, solver_settings=run.settings,
-                           output_dir=out / run.label, name=f"compare-{run.label}",
-                           reference=config.reference)
-        result = run_walk(walk_cfg)
-        summary = dict(result.summary)
-        summary["label"] = run.label
-        summary["iterations_budget"] = run.iterations_budget
-        runs.append(summary)
-        rows.append(_row(run.label, run, summary))
-        ticks = result.outcome.series
-        window = max(1, int(round(walk_cfg.mpc.gait.period_s * walk_cfg.loop.mpc_rate_hz)))
-        ts = tracking_series(ticks, window)
-        series[run.label] = {
-            "time_s": ts.get("time_s", np.zeros(0)),
-            "speed_error_mps": ts.get("speed_error_avg_mps", np.zeros(0)),
-            "cost_gap_rel": ticks.column(EXTRAS_PREFIX + "cost/gap_rel"),
-            "fall_time_s": summary["fall_time_s"],
-        }
-    combined = {"runs": runs, "table": rows, "reference": config.reference,
-                "scenario": to_jsonable(config.scenario), "provenance": provenance(config.scenario.loop.seed)}
-    (out / "summary.json").write_text(json.dumps(to_jsonable(combined), indent=2))
-    with (out / "summary.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS)
-        writer.writeheader()
-        for row in rows:
-            writer.writerow(to_jsonable(row))
+    status = "running"
+    try:
+        for run in config.solvers:
+            walk_cfg = replace(config.scenario, solver=run.solver, solver_settings=run.settings,
+                               output_dir=out / run.label, name=f"compare-{run.label}",
+                               reference=config.reference)
+            try:
+                result = run_walk(walk_cfg)
+            except BaseException:
+                partial = out / run.label / "summary.json"
+                if partial.is_file():  # the run wrote its summary before it ended the comparison
+                    summary = json.loads(partial.read_text())
+                    runs.append({**summary, "label": run.label,
+                                 "iterations_budget": run.iterations_budget})
+                    status = summary.get("status", "exception")
+                raise
+            summary = dict(result.summary)
+            summary["label"] = run.label
+            summary["iterations_budget"] = run.iterations_budget
+            runs.append(summary)
+            rows.append(_row(run.label, run, summary))
+            ticks = result.outcome.series
+            window = max(1, int(round(walk_cfg.mpc.gait.period_s * walk_cfg.loop.mpc_rate_hz)))
+            ts = tracking_series(ticks, window)
+            series[run.label] = {
+                "time_s": ts.get("time_s", np.zeros(0)),
+                "speed_error_mps": ts.get("speed_error_avg_mps", np.zeros(0)),
+                "cost_gap_rel": ticks.column(EXTRAS_PREFIX + "cost/gap_rel"),
+                "fall_time_s": summary["fall_time_s"],
+            }
+        status = "finished"
+    finally:
+        if status == "running":
+            status = "ended early"
+        with signals_deferred():
+            combined = {"status": status, "runs": runs, "table": rows,
+                        "reference": config.reference,
+                        "scenario": to_jsonable(config.scenario),
+                        "provenance": provenance(config.scenario.loop.seed)}
+            write_json(out / "summary.json", to_jsonable(combined))
+            text = io.StringIO(newline="")
+            writer = csv.DictWriter(text, fieldnames=CSV_COLUMNS)
+            writer.writeheader()
+            for row in rows:
+                writer.writerow(to_jsonable(row))
+            write_text(out / "summary.csv", text.getvalue())
     if config.plots:
         combined["plots"] = [str(p) for p in plot_comparison(series, out)]
     return combined

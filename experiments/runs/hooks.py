@@ -63,11 +63,16 @@ def tick_scalars(record) -> dict[str, float]:
 
 
 class RecorderHook:
-    """Feeds a RunRecorder from the loop: robot pose and per-tick metrics and plan."""
+    """Feeds a RunRecorder from the loop: robot pose and per-tick metrics and plan.
+
+    A recording that cannot be finished (disk full) does not end the run's bookkeeping: the
+    error is kept in `error` for the run to report.
+    """
 
     def __init__(self, recorder, extra_scalars=None) -> None:
         self.recorder = recorder
         self.extra_scalars = extra_scalars
+        self.error: Exception | None = None
 
     def on_tick(self, loop, record) -> None:
         plan = record.plan
@@ -104,9 +109,20 @@ class RecorderHook:
             return None
 
     def on_end(self, loop, outcome) -> None:
+        from experiments.exceptions import OutputError
+
         if outcome.fell:
             self.recorder.log_event(outcome.sim_time_s, outcome.ticks,
                                     f"fell at t = {outcome.fall_time_s:.3f} s", level="error")
-        self.recorder.close(outcome.status)
+        if outcome.simulation_unstable:
+            warnings = ", ".join(f"{k} x{v}" for k, v in outcome.simulator_warnings.items())
+            self.recorder.log_event(
+                outcome.sim_time_s, outcome.ticks,
+                f"simulation unstable after t = {outcome.unstable_time_s:.3f} s: MuJoCo reset the "
+                f"state ({warnings})", level="error")
+        try:
+            self.recorder.close(outcome.status)
+        except OutputError as exc:
+            self.error = exc
 
 

@@ -6,7 +6,7 @@ config and seed give the same result.
 
 from __future__ import annotations
 
-import json
+import contextlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -79,15 +79,27 @@ def build_components(config: WalkConfig):
 
 
 def run_walk(config: WalkConfig, extra_hooks: tuple = (), extra_scalars=None) -> WalkResult:
-    """Run one walk and write its summary (and recording). Falls and solver failures are data;
-    an exception still leaves a finished recording and a summary with its status, then propagates."""
+    """Run one walk and write its summary (and recording). Falls, an unstable simulation and
+    solver failures are data; an exception, Ctrl-C, SIGTERM or SIGHUP still leave a finished
+    recording and a summary with its status, then propagate.
+
+    Nothing in `output_dir` is touched before the loop starts: a run that fails its checks or its
+    set-up leaves the previous run's files as they were. Each file is written under a temporary
+    name and renamed into place when complete.
+
+    Raises:
+        ConfigError: `output_dir` is not a writable folder.
+        OutputError: the recording or the summary could not be written (the summary, when it
+            can be written, then has status "write_error" and the loop's in `loop_status`).
+    """
+    from experiments.outputs import prepare_output_dir, write_json
     from experiments.runs.provenance import provenance, to_jsonable
+    from experiments.signals import signals_deferred
     from mpc.centroidal_state import state_from_mujoco
     from sim.closed_loop import ClosedLoop, LoopOutcome
     from sim.metrics import summarize
 
-    out_dir = Path(config.output_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = prepare_output_dir(config.output_dir, option="output folder")
     prov = provenance(config.loop.seed)
     config_json = to_jsonable(config)
     robot, model, solver, controller = build_components(config)
@@ -97,6 +109,7 @@ def run_walk(config: WalkConfig, extra_hooks: tuple = (), extra_scalars=None) ->
 
         hooks.insert(0, ShadowReferenceHook(config.reference, config.mpc.horizon))
     recording_path = None
+    recorder_hook = None
     if config.record:
         from experiments.recording.writer import RunRecorder
 
@@ -104,32 +117,59 @@ def run_walk(config: WalkConfig, extra_hooks: tuple = (), extra_scalars=None) ->
         recorder = RunRecorder(recording_path, robot.mj_model, run_name=config.name,
                                config=config_json, provenance=prov,
                                robot_every_n_steps=1)
-        hooks.append(RecorderHook(recorder, extra_scalars))
+        recorder_hook = RecorderHook(recorder, extra_scalars)
+        hooks.append(recorder_hook)
     hooks.append(ProgressHook(config.loop.n_ticks, config.name, config.progress))
     loop = ClosedLoop(robot, controller, state_from_mujoco, config.loop, config.command, tuple(hooks))
-    loop.reset()
+    try:
+        loop.reset()
+    except BaseException:
+        if recorder_hook is not None:
+            recorder_hook.recorder.discard()
+        raise
     window_ticks = max(1, int(round(config.mpc.gait.period_s * config.loop.mpc_rate_hz)))
     summary_path = out_dir / SUMMARY_FILE
+    write_error = None
     try:
         loop.run()
     finally:
-        outcome = loop.last_outcome or LoopOutcome(status="not started")
-        summary = summarize(outcome.series, outcome, window_ticks=window_ticks,
-                            mpc_rate_hz=config.loop.mpc_rate_hz)
-        from experiments.runs.shadow import shadow_statistics
+        with signals_deferred():  # a second Ctrl-C or SIGTERM must not cut the summary short
+            outcome = loop.last_outcome or LoopOutcome(status="not started")
+            summary = summarize(outcome.series, outcome, window_ticks=window_ticks,
+                                mpc_rate_hz=config.loop.mpc_rate_hz)
+            from experiments.runs.shadow import shadow_statistics
 
-        shadow = shadow_statistics(outcome.series.extras())
-        summary["shadow"] = shadow
-        summary["reference"] = config.reference
-        gap = shadow.get("cost/gap_rel")
-        summary["cost_gap"] = ({k: gap[k] for k in ("mean", "p50", "p95", "max")} if gap
-                               else None)
-        summary["sanitized_linearization_stages"] = controller.sanitized_stages
-        summary.update({"solver": config.solver, "horizon": config.mpc.horizon,
-                        "stage_dt_s": config.mpc.stage_dt_s, "gait": config.mpc.gait.name,
-                        "name": config.name, "provenance": prov, "config": config_json,
-                        "recording": str(recording_path) if recording_path else None})
-        summary_path.write_text(json.dumps(to_jsonable(summary), indent=2))
+            shadow = shadow_statistics(outcome.series.extras())
+            summary["shadow"] = shadow
+            summary["reference"] = config.reference
+            gap = shadow.get("cost/gap_rel")
+            summary["cost_gap"] = ({k: gap[k] for k in ("mean", "p50", "p95", "max")} if gap
+                                   else None)
+            summary["sanitized_linearization_stages"] = controller.sanitized_stages
+            summary.update({"solver": config.solver, "horizon": config.mpc.horizon,
+                            "stage_dt_s": config.mpc.stage_dt_s, "gait": config.mpc.gait.name,
+                            "name": config.name, "provenance": prov, "config": config_json,
+                            "recording": str(recording_path) if recording_path else None})
+            write_error = recorder_hook.error if recorder_hook is not None else None
+            if write_error is not None:
+                _drop_stale(recording_path)  # the previous run's recording beside this summary
+                recording_path = None
+                summary.update({"status": "write_error", "loop_status": outcome.status,
+                                "write_errors": [str(write_error)], "recording": None})
+            try:
+                write_json(summary_path, to_jsonable(summary))
+            except Exception:
+                _drop_stale(summary_path)
+                raise
+    if write_error is not None:
+        raise write_error
     return WalkResult(summary=summary, outcome=outcome, summary_path=summary_path,
                       recording_path=recording_path)
 
+
+def _drop_stale(path: Path | None) -> None:
+    """Remove an earlier run's file that this run could not replace (so the folder never holds
+    a mix of two runs)."""
+    if path is not None:
+        with contextlib.suppress(OSError):
+            path.unlink()

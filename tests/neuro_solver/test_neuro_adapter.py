@@ -99,8 +99,6 @@ def test_update_keeps_pattern_and_step_sizes():
 
 
 def test_solve_command_rejects_bad_flags(tmp_path, capsys):
-    import pytest
-
     qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=2), seed=0)
     path = str(tmp_path / "qp.npz")
     save_qp(qp, path)
@@ -114,8 +112,8 @@ def test_solve_command_rejects_bad_flags(tmp_path, capsys):
     for flags, text in cases:
         assert main(["solve", path, *flags]) == 2, flags
         assert text in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["solve", path, "--iterations", "5", "--timesteps", "10"])
+    assert main(["solve", path, "--iterations", "5", "--timesteps", "10"]) == 2
+    assert "not allowed with argument" in capsys.readouterr().err
     assert main(["solve", str(tmp_path / "missing.npz")]) == 2
     assert "missing.npz" in capsys.readouterr().err
 

@@ -1,0 +1,79 @@
+"""Process signals of a run: SIGTERM and SIGHUP end it like Ctrl-C, and output writes hold them.
+
+`timeout`, CI runners, batch schedulers and a dropped SSH session stop a process with SIGTERM or
+SIGHUP, whose default action kills it at once: no summary, a recording without its footer.
+`terminate_on_signals` turns the first of them into `RunTerminated` in the main thread (the loop
+then ends with status "terminated" and every hook closes its outputs); later ones are ignored so
+that they cannot interrupt that shutdown. `signals_deferred` holds SIGINT, SIGTERM and SIGHUP
+while a file is being finished and delivers them afterwards.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import threading
+from collections.abc import Iterator
+
+from sim.exceptions import RunTerminated
+
+TERMINATING_SIGNALS: tuple[signal.Signals, ...] = tuple(
+    getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
+DEFERRED_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, *TERMINATING_SIGNALS)
+
+
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+@contextlib.contextmanager
+def terminate_on_signals() -> Iterator[None]:
+    """SIGTERM/SIGHUP raise `RunTerminated` (once) inside the block; previous handlers return
+    afterwards. Outside the main thread (where Python cannot handle signals) it does nothing."""
+    if not _in_main_thread():
+        yield
+        return
+    state = {"raised": False}
+
+    def handler(signum: int, frame: object) -> None:
+        if state["raised"]:
+            return  # already ending: let the shutdown finish writing
+        state["raised"] = True
+        raise RunTerminated(signal.Signals(signum))
+
+    previous = {sig: signal.signal(sig, handler) for sig in TERMINATING_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Hold SIGINT, SIGTERM and SIGHUP during the block, then deliver them to the handlers that
+    were in place (main thread only; elsewhere a no-op)."""
+    if not _in_main_thread():
+        yield
+        return
+    received: list[int] = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: received.append(signum))
+                for sig in DEFERRED_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+        for signum in dict.fromkeys(received):
+            _deliver(signum, previous[signal.Signals(signum)])
+
+
+def _deliver(signum: int, handler: object) -> None:
+    """Act on a held signal as its handler would have."""
+    if callable(handler):
+        handler(signum, None)
+    elif handler == signal.SIG_DFL:
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        os.kill(os.getpid(), signum)  # the default action (terminate), now that it is restored
