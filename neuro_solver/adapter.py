@@ -3,12 +3,16 @@
 `NeuroSolver` runs the emulator (`precision="fixed"`: the chip's integer arithmetic, bit-exact
 against the published hardware run; `"float"`: its float64 twin). `TextbookPipgSolver` runs the
 plain float algorithm. Both precondition on the host exactly as lava-optimization does, solve a
-fixed budget (status MAX_ITERATIONS), and report residuals in the QP's own units.
+fixed budget, and report residuals in the QP's own units. The status comes from the final state
+(`neuro_solver.termination`): SOLVED within tolerance, MAX_ITERATIONS when the budget ran out
+above it, PRIMAL_INFEASIBLE when the dual increment certifies infeasibility, OUT_OF_RANGE when
+a fixed-point run left the chip's 24-bit range.
 
 Extensions NOT on Intel's chip (inequality rows G z <= h as ReLU constraint neurons, variable
 bounds as a clip in the variable neurons) are used automatically when the QP has them, and are
 listed in `result.extras["extensions_used"]`; `extras["faithful_to_loihi"]` is True only for a
-fixed-precision run with neither extension and the hardware warm-start quirk kept.
+fixed-precision run with neither extension, the hardware warm-start quirk kept, and nothing out
+of the chip's range.
 
 Numerical trouble in `solve` never raises: it returns a status (NUMERICAL_ERROR, FAILED).
 """
@@ -34,10 +38,11 @@ from neuro_solver.network import Network
 from neuro_solver.preconditioning import PreconditionedProblem, Preconditioner
 from neuro_solver.quantisation import QuantisedProblem, quantise_problem, quantise_state
 from neuro_solver.settings import NeuroSettings, StepSize, TextbookPipgSettings
+from neuro_solver.termination import SOLVED_TOLERANCE, certifies_infeasibility, range_problems
 from neuro_solver.textbook import run_textbook_pipg, step_size_sequences
 from qp.problem import QP
 from qp.protocol import SolverCapabilities
-from qp.residuals import dual_residual
+from qp.residuals import dual_residual, relative_dual_residual
 from qp.result import SolverResult, SolveStatus, failed_result
 
 # A fixed-point state beyond this is meaningless (int64 arithmetic about to wrap).
@@ -191,17 +196,22 @@ class _PipgWorkspace:
         return pre.scale * np.concatenate([y_eq / pre.E, y_in / pre.F])
 
     def _result(self, qp: QP, pre: PreconditionedProblem, x_internal: np.ndarray,
-                gamma: np.ndarray, at_lower: np.ndarray, at_upper: np.ndarray,
-                iterations: int, wall_s: float, extras: dict[str, Any],
-                counters: dict[str, Any] | None = None) -> SolverResult:
+                gamma: np.ndarray, dual_growth: np.ndarray, at_lower: np.ndarray,
+                at_upper: np.ndarray, iterations: int, wall_s: float, extras: dict[str, Any],
+                counters: dict[str, Any] | None = None,
+                out_of_range: list[str] | None = None) -> SolverResult:
+        """The result of a run from its final states (internal units): x, the constraint
+        neurons' output gamma, and the growth of their integral w over the run."""
         x = pre.to_original(x_internal)
         m_eq = qp.n_eq
         y_eq, y_ineq = pre.duals_to_original(gamma[:m_eq], gamma[m_eq:])
         extras = {**extras, "setup_time_s": self._setup_time_s,
-                  "update_time_s": self._update_time_s}
+                  "update_time_s": self._update_time_s,
+                  "out_of_range": list(out_of_range or [])}
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(gamma))):
             return SolverResult(
-                x=np.full(qp.n_variables, np.nan), status=SolveStatus.NUMERICAL_ERROR,
+                x=np.full(qp.n_variables, np.nan),
+                status=SolveStatus.OUT_OF_RANGE if out_of_range else SolveStatus.NUMERICAL_ERROR,
                 iterations=iterations, solve_time_s=wall_s, primal_residual=float("nan"),
                 dual_residual=float("nan"), objective=float("nan"), counters=counters or {},
                 extras=extras)
@@ -209,8 +219,21 @@ class _PipgWorkspace:
         y_bound = bound_duals(qp, x, y_eq, y_ineq, at_lower, at_upper)
         Ax = pre.A_matrix() @ np.asarray(x_internal, dtype=float)
         extras["constraint_violation_pre"] = float(np.linalg.norm(Ax - pre.k))
+        rel_primal = qp.relative_primal_residual(x)
+        rel_dual = relative_dual_residual(qp, x, y_eq, y_ineq, y_bound)
+        infeasible, radius = certifies_infeasibility(pre, dual_growth, x_internal)
+        extras.update({"relative_primal_residual": rel_primal, "relative_dual_residual": rel_dual,
+                       "tolerance": SOLVED_TOLERANCE, "infeasibility_radius": radius})
+        if out_of_range:
+            status = SolveStatus.OUT_OF_RANGE
+        elif infeasible and rel_primal > SOLVED_TOLERANCE:
+            status = SolveStatus.PRIMAL_INFEASIBLE
+        elif rel_primal <= SOLVED_TOLERANCE and rel_dual <= SOLVED_TOLERANCE:
+            status = SolveStatus.SOLVED
+        else:
+            status = SolveStatus.MAX_ITERATIONS
         return SolverResult(
-            x=x, status=SolveStatus.MAX_ITERATIONS, iterations=iterations, solve_time_s=wall_s,
+            x=x, status=status, iterations=iterations, solve_time_s=wall_s,
             primal_residual=qp.primal_residual(x),
             dual_residual=dual_residual(qp, x, y_eq, y_ineq, y_bound),
             objective=qp.objective(x), y_eq=y_eq, y_ineq=y_ineq, counters=counters or {},
@@ -358,6 +381,7 @@ class NeuroSolver(_PipgWorkspace):
                 x0 = pre.to_internal(point[0])
             if w0 is not None and s.precision == "fixed":
                 w0 = quantise_state(w0)
+            w_start = np.zeros(self.network.m_eq + self.network.m_in) if w0 is None else w0
             with np.errstate(all="ignore"):
                 run = self._engine.run(x0, s.iterations, w0, record if trace else None)
         # numerical trouble is data for the loop, not a crash
@@ -370,11 +394,16 @@ class NeuroSolver(_PipgWorkspace):
         if s.precision == "fixed" and np.max(np.abs(x_int), initial=0) > _FIXED_GARBAGE:
             x_int = np.full(n, np.nan)
         used = extensions_used(qp)
+        counter_dict = run.counters.as_dict()
+        beyond = (range_problems(pre, (run.x, run.w, run.gamma), counter_dict, self.alpha,
+                                 self.beta, s.beta_schedule, s.iterations)
+                  if s.precision == "fixed" else [])
         extras: dict[str, Any] = {
             "precision": s.precision, "timesteps": 2 * run.iterations,
             "extensions_used": used,
             "faithful_to_loihi": (s.precision == "fixed" and not used
-                                  and not s.correct_warm_start_quirk),
+                                  and not s.correct_warm_start_quirk and not beyond
+                                  and not self._vector_overflow),
             "warm_start_quirk_corrected": s.correct_warm_start_quirk,
             "scale_exponent": s.scale_exponent,
             "network_size": net.size.as_dict(),
@@ -386,8 +415,10 @@ class NeuroSolver(_PipgWorkspace):
         traced = {name: np.array(rows) for name, rows in recorded.items()}
         if "x" in traced:
             traced["x"] = pre.to_original(traced["x"])
-        result = self._result(qp, pre, x_int, run.gamma, at_lower, at_upper, run.iterations,
-                              wall_s, extras, run.counters.as_dict() if s.count_events else {})
+        growth = np.asarray(run.w, dtype=float) - np.asarray(w_start, dtype=float)
+        result = self._result(qp, pre, x_int, run.gamma, growth, at_lower, at_upper,
+                              run.iterations, wall_s, extras,
+                              counter_dict if s.count_events else {}, beyond)
         return replace(result, trace=traced) if traced else result
 
 
@@ -439,9 +470,9 @@ class TextbookPipgSolver(_PipgWorkspace):
             point = self._initial_point("warm")
             x0 = (np.zeros(qp.n_variables) if point is None or point[0] is None
                   else pre.to_internal(point[0]))
+            w0 = self._internal_duals(point)
             with np.errstate(all="ignore"):
-                run = run_textbook_pipg(pre, x0, self._alphas, self._betas,
-                                        self._internal_duals(point))
+                run = run_textbook_pipg(pre, x0, self._alphas, self._betas, w0)
         # numerical trouble is data for the loop, not a crash
         except Exception as exc:  # noqa: BLE001
             return failed_result(qp, f"textbook PIPG raised: {exc!r}", time.perf_counter() - t0)
@@ -453,5 +484,6 @@ class TextbookPipgSolver(_PipgWorkspace):
             "alpha0": float(self._alphas[0]), "beta0": float(self._betas[0]),
             "curvature": None if c is None else {"mu": c.mu, "lambda": c.lam, "sigma": c.sigma},
         }
-        return self._result(qp, pre, run.x, run.v, run.x <= pre.lb, run.x >= pre.ub,
+        growth = run.w if w0 is None else run.w - w0
+        return self._result(qp, pre, run.x, run.v, growth, run.x <= pre.lb, run.x >= pre.ub,
                             run.iterations, wall_s, extras)

@@ -114,7 +114,8 @@ def ruiz_left_factor(pattern: CsrPattern, data: np.ndarray, iterations: int,
             row = int(np.flatnonzero(~(row_norm > 0))[0])
             raise PreconditioningError(
                 f"Ruiz equilibration of {name}: row {row} is zero (or not finite), so its "
-                f"factor 1/sqrt(row norm) is undefined; remove the row or give it a non-zero entry"
+                f"factor 1/sqrt(row norm) is undefined (lava's preconditioner); remove the row, "
+                f"give it a non-zero entry, or use the kkt preconditioner, which takes zero rows"
             )
         d_left = 1.0 / np.sqrt(row_norm)
         if square:
@@ -164,15 +165,18 @@ def kkt_ruiz_factors(Q_pattern: CsrPattern, Q: np.ndarray, A_pattern: CsrPattern
 
 
 def row_normaliser(pattern: CsrPattern, data: np.ndarray, name: str) -> np.ndarray:
-    """1 / row 2-norms (the extension's scaling of G D).
+    """1 / row 2-norms (the extension's scaling of G D, and of A D under method="kkt"); a zero
+    row keeps the factor 1 (its constraint neuron sees no synapses: 0 = k holds or it does not,
+    which the status reports).
 
     Raises:
-        PreconditioningError: a row is zero; names the row.
+        PreconditioningError: a row norm is not finite; names the row.
     """
     row_norm = np.sqrt(np.bincount(pattern.rows, data * data, minlength=pattern.shape[0]))
-    if not np.all(row_norm > 0):
-        row = int(np.flatnonzero(~(row_norm > 0))[0])
-        raise PreconditioningError(f"row scaling of {name}: row {row} is zero or not finite")
+    if not np.all(np.isfinite(row_norm)):
+        row = int(np.flatnonzero(~np.isfinite(row_norm))[0])
+        raise PreconditioningError(f"row scaling of {name}: row {row} is not finite")
+    row_norm[row_norm == 0] = 1.0
     return 1.0 / row_norm
 
 

@@ -22,6 +22,15 @@ def dual_residual(qp: QP, x: np.ndarray, y_eq: np.ndarray, y_ineq: np.ndarray,
     return float(np.max(np.abs(r), initial=0.0))
 
 
+def relative_dual_residual(qp: QP, x: np.ndarray, y_eq: np.ndarray, y_ineq: np.ndarray,
+                           y_bound: np.ndarray) -> float:
+    """dual_residual / (1 + the largest of ||P x||, ||q||, ||A'y_eq||, ||G'y_ineq||, ||y_bound||)
+    (infinity norms): OSQP's scale-free stationarity measure."""
+    terms = (qp.P @ x, qp.q, qp.A.T @ y_eq, qp.G.T @ y_ineq, y_bound)
+    scale = max(float(np.max(np.abs(t), initial=0.0)) for t in terms)
+    return dual_residual(qp, x, y_eq, y_ineq, y_bound) / (1.0 + scale)
+
+
 def _max_or_zero(values: np.ndarray) -> float:
     return float(max(np.max(values, initial=0.0), 0.0))
 

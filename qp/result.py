@@ -13,17 +13,23 @@ from qp.problem import QP
 
 
 class SolveStatus(enum.Enum):
+    """How a solve ended. `usable` says whether its x may be applied (the closed loop applies
+    only usable solutions and otherwise keeps the previous plan)."""
+
     SOLVED = "solved"
     SOLVED_INACCURATE = "solved_inaccurate"
-    MAX_ITERATIONS = "max_iterations"  # budget spent: normal for fixed-budget solvers (PIPG, Loihi)
-    PRIMAL_INFEASIBLE = "primal_infeasible"
+    MAX_ITERATIONS = "max_iterations"  # budget spent above tolerance: normal for PIPG and Loihi
+    PRIMAL_INFEASIBLE = "primal_infeasible"  # a certificate of infeasibility was found
     DUAL_INFEASIBLE = "dual_infeasible"
     NUMERICAL_ERROR = "numerical_error"
+    OUT_OF_RANGE = "out_of_range"  # fixed point: left the chip's 24-bit range; not Loihi's answer
     FAILED = "failed"  # the backend raised; `extras["error"]` says what
 
     @property
     def usable(self) -> bool:
-        """A solution the controller may apply (an approximate one included)."""
+        """A solution the controller may apply: solved, solved inaccurately, or the budget spent
+        without evidence against it (an approximate answer, e.g. every closed-loop emulator
+        tick). Infeasible, numerically broken, out-of-range and failed solves are not."""
         return self in (SolveStatus.SOLVED, SolveStatus.SOLVED_INACCURATE, SolveStatus.MAX_ITERATIONS)
 
 

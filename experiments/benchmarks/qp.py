@@ -186,11 +186,14 @@ def captured_cases(config: BenchQpConfig) -> tuple[list[BenchCase], dict[str, An
 
 
 def external_cases(directory: Path) -> tuple[list[BenchCase], dict[str, Any]]:
-    """Every qpsolvers-layout .npz of a folder, grouped by variable count.
+    """Every qpsolvers-layout .npz of a folder, grouped by variable count. A file that is not a
+    valid QP is reported (printed, and listed under "bad_files") and skipped.
 
     Raises:
-        BenchQpError: the folder is missing, holds no .npz, or a file is not a valid QP.
+        BenchQpError: the folder is missing, or holds no .npz that is a valid QP.
     """
+    import sys
+
     from mpc.exceptions import MpcError
     from mpc.stage_layout import horizon_of
     from qp.exceptions import QPFormatError
@@ -202,19 +205,25 @@ def external_cases(directory: Path) -> tuple[list[BenchCase], dict[str, Any]]:
     paths = sorted(directory.glob("*.npz"))
     if not paths:
         raise BenchQpError(f"--external-dir {directory}: no .npz files in it")
-    cases = []
+    cases, bad = [], []
     for path in paths:
         try:
             qp = load_qp(path, layout="qpsolvers", require_ruiz_compatible=False)
         except QPFormatError as exc:
-            raise BenchQpError(f"--external-dir: {exc}") from exc
+            print(f"bench qp: skipping {exc}", file=sys.stderr)
+            bad.append({"file": path.name, "reason": str(exc)})
+            continue
         try:
             horizon = horizon_of(qp.n_variables)
         except MpcError:
             horizon = None
         cases.append(BenchCase(label=path.stem, group=f"n={qp.n_variables}", horizon=horizon,
                                qp=qp))
-    return cases, {"external_dir": str(directory), "files": [p.name for p in paths]}
+    if not cases:
+        raise BenchQpError(f"--external-dir {directory}: none of its {len(paths)} .npz files is a "
+                           f"valid QP (first: {bad[0]['reason']})")
+    return cases, {"external_dir": str(directory), "files": [c.label + ".npz" for c in cases],
+                   "bad_files": bad}
 
 
 # ---- solvers ------------------------------------------------------------------------------------

@@ -91,9 +91,15 @@ def run_view(path: str | Path, *, print_only: bool = False) -> int:
         printed instead).
 
     Raises:
-        RecordingFileError: the file is missing or not a `.rrd`.
+        RecordingFileError: the file is missing, not a `.rrd`, or not a readable recording.
     """
+    from experiments.recording.reader import check_recording
+
     path = check_recording_path(path)
+    status = check_recording(path)
+    if not status["footer"]:
+        print(f"quadmpc view: {path} has no footer (the run was killed before it finished); "
+              f"showing its {status['chunks']} chunks", file=sys.stderr)
     binary = rerun_binary()
     if print_only:
         print(viewing_instructions(path, binary))

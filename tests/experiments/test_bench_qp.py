@@ -186,11 +186,13 @@ def test_external_dir_runs_the_same_report(quick_run, tmp_path):
     paths = export_qpsolvers(out / "captures" / "N5", ext)
     for extra in paths[2:]:
         extra.unlink()  # two QPs are enough
+    (ext / "broken.npz").write_bytes(b"garbage")  # reported and skipped, not fatal
     report_dir = tmp_path / "report"
     assert main(["bench", "qp", "--external-dir", str(ext), "--iterations", "40",
                  "--out", str(report_dir)]) == 0
     results = json.loads((report_dir / "results.json").read_text())
     assert results["source"] == "external"
+    assert [b["file"] for b in results["data"]["bad_files"]] == ["broken.npz"]
     assert list(results["groups"]) == ["n=264"]
     assert results["groups"]["n=264"]["qps"] == 2
     assert results["cases"][0]["osqp"]["warm"] is None  # no warm start in a qpsolvers file

@@ -214,3 +214,18 @@ def test_decimated_capture_keeps_every_nth_tick(tmp_path):
     assert Path(capture.entries[1].path).name == "qp_000004.npz"
     replayed = replay(capture, "osqp", start="own_chain")  # ticks four apart: shifts four stages
     assert np.all(np.isfinite(replayed.xs))
+
+
+def test_solve_reads_a_capture_file(captured, capsys):
+    """`quadmpc solve` on a file `walk --capture` wrote: OSQP's default answer is Clarabel's."""
+    import json
+
+    from experiments.cli.main import main
+    from qp.registry import solve_once
+
+    directory, seen = captured
+    path = sorted(directory.glob("qp_*.npz"))[3]
+    reference = solve_once(seen[3], "clarabel")
+    assert main(["solve", str(path), "--solver", "osqp", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert abs(summary["objective"] - reference.objective) < 1e-6 * (1 + abs(reference.objective))

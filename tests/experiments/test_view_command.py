@@ -10,11 +10,39 @@ from experiments.cli import view as view_command
 from experiments.cli.main import main
 
 
-@pytest.fixture()
-def rrd_file(tmp_path) -> Path:
-    path = tmp_path / "run.rrd"
-    path.write_bytes(b"placeholder: view never parses the file")
+@pytest.fixture(scope="module")
+def rrd_file(tmp_path_factory) -> Path:
+    """A real, finished recording of a few ticks."""
+    from experiments.recording.writer import RunRecorder
+    from robots.loader import load_robot
+
+    path = tmp_path_factory.mktemp("view") / "run.rrd"
+    with RunRecorder(path, load_robot().mj_model, run_name="view", config={},
+                     provenance={}) as recorder:
+        for tick in range(5):
+            recorder.log_tick(0.02 * tick, tick, {"test/tick": float(tick)})
     return path
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"", "file too small to be an RRD"),
+    (b"hello, not a recording", 'expected FourCC header "RRF2"'),
+])
+def test_a_file_that_is_not_a_recording_is_refused(tmp_path, capsys, content, message):
+    """`rerun rrd verify` passes these ("0 files verified"): view checks the header itself."""
+    path = tmp_path / "fake.rrd"
+    path.write_bytes(content)
+    assert main(["view", str(path), "--print-only"]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_a_recording_without_footer_is_shown_with_a_warning(rrd_file, tmp_path, capsys):
+    """A run killed by SIGKILL leaves no footer: its chunks can still be viewed."""
+    data = rrd_file.read_bytes()
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(data[: len(data) * 3 // 4])
+    assert main(["view", str(cut), "--print-only"]) == 0
+    assert "has no footer" in capsys.readouterr().err
 
 
 def test_missing_file_is_a_clear_error(tmp_path, capsys):

@@ -45,7 +45,7 @@ def test_solve_command_writes_solution(tmp_path, capsys):
     save_qp(qp, tmp_path / "qp.npz")
     out = tmp_path / "sol.npz"
     assert main(["solve", str(tmp_path / "qp.npz"), "--timesteps", "100", "--scale-exponent",
-                 "12", "--out", str(out)]) == 0
+                 "12", "--refine", "0", "--out", str(out)]) == 0
     sol = np.load(out)
     assert sol["x"].shape == (qp.n_variables,) and int(sol["iterations"]) == 50
     assert "synops" in sol.files

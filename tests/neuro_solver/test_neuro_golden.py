@@ -55,3 +55,17 @@ def test_golden_counters_are_consistent_with_network_size():
     assert max(c["messages_eq"]) <= 144
     assert c["out_of_range_values"] == 0
     assert c["alpha_underflow_iteration"] is None
+
+
+def test_the_readme_tutorial_command_reproduces_the_hardware_run(capsys):
+    """The README's golden command: the chip-exact settings are one flag away from the defaults."""
+    import json
+
+    from experiments.cli.main import main
+
+    code = main(["solve", str(GOLDEN), "--solver", "neuro", "--chip-exact", "--timesteps", "600",
+                 "--alpha-mantissa", "160", "--alpha-exponent", "-8", "--beta-mantissa", "7",
+                 "--beta-exponent", "-10", "--initial-state", "zero", "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert code == 0 and summary["faithful_to_loihi"] and summary["scale_exponent"] == 0
+    assert abs(summary["constraint_violation_pre"] - HARDWARE_VIOLATION) < 1e-9
