@@ -5,16 +5,17 @@ writes bench_loop.json."""
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 
 from experiments.benchmarks.loop import bench_loop, format_table
+from experiments.cli.arg_types import positive_float, positive_int_list
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--horizons", default="10,25,50", help="comma-separated horizons N")
-    parser.add_argument("--duration", type=float, default=5.0, help="simulated seconds per run")
+    parser.add_argument("--horizons", type=positive_int_list, default=(10, 25, 50),
+                        help="comma-separated horizons N")
+    parser.add_argument("--duration", type=positive_float, default=5.0,
+                        help="simulated seconds per run")
     parser.add_argument("--solver", default="osqp", choices=["osqp", "neuro", "pipg"])
     parser.add_argument("--out", type=Path, default=Path("runs/bench_loop"),
                         help="folder for bench_loop.json and the runs' outputs")
@@ -22,21 +23,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        horizons = [int(h) for h in args.horizons.split(",") if h.strip()]
-    except ValueError:
-        print(f"quadmpc bench loop: --horizons {args.horizons!r} is not a list of integers",
-              file=sys.stderr)
-        return 2
-    if not horizons or min(horizons) < 1:
-        print("quadmpc bench loop: --horizons needs positive integers", file=sys.stderr)
-        return 2
-    args.out.mkdir(parents=True, exist_ok=True)
-    report = bench_loop(horizons, args.duration, args.solver, args.out, record=not args.no_record)
+    from experiments.outputs import prepare_output_dir, write_json
     from experiments.runs.provenance import to_jsonable
 
-    path = args.out / "bench_loop.json"
-    path.write_text(json.dumps(to_jsonable(report), indent=2))
+    out = prepare_output_dir(args.out, option="--out")
+    report = bench_loop(list(args.horizons), args.duration, args.solver, out,
+                        record=not args.no_record)
+    path = write_json(out / "bench_loop.json", to_jsonable(report))
     print(format_table(report))
     print(f"\nwritten: {path}")
     return 0

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.benchmarks.qp import BenchQpConfig, run_bench_qp
+from experiments.cli.arg_types import nonnegative_int, positive_float, positive_int
 from experiments.exceptions import BenchQpError
 
 
@@ -19,16 +20,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="horizons 5,25, 3 QPs each, 0.5 s trots, 150 iterations")
     parser.add_argument("--horizons", default=None,
                         help=f"comma-separated N (default {','.join(map(str, d.horizons))})")
-    parser.add_argument("--qps-per-horizon", type=int, default=None)
-    parser.add_argument("--duration", type=float, default=None,
+    parser.add_argument("--qps-per-horizon", type=positive_int, default=None)
+    parser.add_argument("--duration", type=positive_float, default=None,
                         help=f"simulated trot per horizon [s] (default {d.duration_s})")
-    parser.add_argument("--iterations", type=int, default=None,
+    parser.add_argument("--iterations", type=positive_int, default=None,
                         help=f"emulator iterations per solve (default {d.iterations})")
     parser.add_argument("--qp-dir", type=Path, default=None,
                         help="capture root (N<h>/ folders): load what is there, capture the rest")
     parser.add_argument("--external-dir", type=Path, default=None,
                         help="benchmark every qpsolvers-layout .npz in this folder instead")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/bench_qp"))
 
 
@@ -53,9 +54,11 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from experiments.capture.qp_capture import CaptureError
+    from experiments.outputs import prepare_output_dir
 
     try:
         config = config_from_args(args)
+        prepare_output_dir(config.out_dir, option="--out")
         results = run_bench_qp(config)
     except (BenchQpError, CaptureError) as exc:
         print(f"bench qp: {exc}", file=sys.stderr)

@@ -4,37 +4,34 @@ same integer matrices, side by side; prints a table and writes JSON."""
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from experiments.benchmarks.solver import DEFAULT_HORIZONS, run_bench
+from experiments.cli.arg_types import nonnegative_int, positive_int, positive_int_list
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--horizons", default=",".join(map(str, DEFAULT_HORIZONS)),
+    parser.add_argument("--horizons", type=positive_int_list, default=tuple(DEFAULT_HORIZONS),
                         help="synthetic MPC horizons N")
     parser.add_argument("--qp-dir", type=Path, help="use captured QP .npz files instead")
-    parser.add_argument("--iterations", type=int, default=100, help="iterations per timed run")
-    parser.add_argument("--repeats", type=int, default=7, help="timed runs per case (median)")
+    parser.add_argument("--iterations", type=positive_int, default=100,
+                        help="iterations per timed run")
+    parser.add_argument("--repeats", type=positive_int, default=7,
+                        help="timed runs per case (median)")
     parser.add_argument("--precision", choices=("fixed", "float", "both"), default="both")
     parser.add_argument("--no-friction", action="store_true",
                         help="equality-only synthetic QPs (Intel's solver class)")
     parser.add_argument("--with-uncounted", action="store_true",
                         help="also time runs with event counting off")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
     parser.add_argument("--out", type=Path, default=Path("bench_solver.json"))
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        horizons = [int(v) for v in args.horizons.split(",")]
-    except ValueError:
-        print(f"quadmpc bench solver: --horizons must be comma-separated ints, got "
-              f"{args.horizons!r}")
-        return 2
-    if args.iterations < 1 or args.repeats < 1:
-        print("quadmpc bench solver: --iterations and --repeats must be >= 1")
-        return 2
+    from experiments.outputs import prepare_output_file, write_json
+
+    prepare_output_file(args.out, option="--out")
+    horizons = list(args.horizons)
     names = ["fixed", "float"] if args.precision == "both" else [args.precision]
     precisions = [(p, True) for p in names]
     if args.with_uncounted:
@@ -50,7 +47,6 @@ def run(args: argparse.Namespace) -> int:
               f"{r['paper_synapses']!s:>8} "
               f"{r['iteration_time_s'] * 1e6:>10.1f} {r['floor_time_s'] * 1e6:>11.1f} "
               f"{r['ratio']:>6.2f}")
-    args.out.write_text(json.dumps({"iterations": args.iterations, "repeats": args.repeats,
-                                    "rows": rows}, indent=2))
+    write_json(args.out, {"iterations": args.iterations, "repeats": args.repeats, "rows": rows})
     print(f"wrote {args.out}")
     return 0

@@ -29,4 +29,4 @@ def test_bench_loop_writes_consistent_json(tmp_path, capsys):
 
 def test_bench_loop_rejects_bad_horizons(tmp_path, capsys):
     assert main(["bench", "loop", "--horizons", "ten", "--out", str(tmp_path)]) == 2
-    assert "--horizons 'ten'" in capsys.readouterr().err
+    assert "argument --horizons: 'ten' is not an integer" in capsys.readouterr().err

@@ -202,3 +202,27 @@ def test_a_huge_push_ends_the_run_as_simulation_unstable(tmp_path):
     verify = subprocess.run([str(RERUN), "rrd", "verify", str(tmp_path / "recording.rrd")],
                             capture_output=True, text=True)
     assert verify.returncode == 0, verify.stderr
+
+
+def test_soak_report_numbers():
+    """start, value at 30 s, peak, end and slope from samples with a known line (2 MiB per
+    simulated minute after 30 s, a transient before)."""
+    from experiments.benchmarks.soak import memory_report
+
+    samples = [(0.0, 0.0, 50.0), (1.0, 10.0, 180.0)] + [
+        (t / 10.0, float(t), 100.0 + 2.0 * (t - 30) / 60.0) for t in range(30, 601, 30)]
+    report = memory_report(samples)
+    assert report["start_mib"] == 50.0 and report["peak_mib"] == 180.0
+    assert report["reference_time_s"] == 30.0 and report["at_reference_mib"] == 100.0
+    assert abs(report["slope_mib_per_sim_min"] - 2.0) < 1e-9
+    assert abs(report["end_minus_reference_mib"] - 2.0 * 570 / 60) < 1e-9
+
+
+def test_bench_soak_writes_its_json(tmp_path, capsys):
+    assert main(["bench", "soak", "--duration", "0.5", "--sample-every", "0.1", "--out",
+                 str(tmp_path)]) == 0
+    report = json.loads((tmp_path / "bench_soak.json").read_text())
+    assert report["status"] == "finished" and report["ticks"] == 25
+    assert report["memory"]["peak_mib"] >= report["memory"]["start_mib"] > 0
+    assert report["samples"][-1]["sim_s"] == report["simulated_s"]
+    assert "resident memory" in capsys.readouterr().out
