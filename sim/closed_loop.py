@@ -16,6 +16,7 @@ linearly between stages, its joint velocities and forces held per stage.
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -68,7 +69,7 @@ class LoopConfig:
         for name in ("duration_s", "physics_dt_s", "mpc_rate_hz", "torque_limit_nm",
                      "fall_height_m", "fall_tilt_rad"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
                 raise SimConfigError(f"{name} must be a finite number > 0, got {value!r}",
                                      fields=(name,))
         ratio = 1.0 / (self.mpc_rate_hz * self.physics_dt_s)
@@ -83,10 +84,10 @@ class LoopConfig:
                 f"(1/{self.mpc_rate_hz} Hz = {1 / self.mpc_rate_hz:.6g} s)",
                 fields=("duration_s", "mpc_rate_hz"))
         noise = self.initial_joint_noise_rad
-        if not (isinstance(noise, (int, float)) and math.isfinite(noise) and noise >= 0):
+        if not (isinstance(noise, numbers.Real) and math.isfinite(noise) and noise >= 0):
             raise SimConfigError(f"initial_joint_noise_rad must be a finite number >= 0, got {noise!r}",
                                  fields=("initial_joint_noise_rad",))
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+        if not isinstance(self.seed, numbers.Integral) or isinstance(self.seed, bool) or self.seed < 0:
             raise SimConfigError(f"seed must be an int >= 0 (numpy seeds are non-negative), "
                                  f"got {self.seed!r}", fields=("seed",))
         for i, push in enumerate(self.pushes):

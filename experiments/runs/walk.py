@@ -19,6 +19,10 @@ from sim.closed_loop import LoopConfig
 
 SUMMARY_FILE = "summary.json"
 RECORDING_FILE = "recording.rrd"
+# Simulated seconds per recorder batch. Rerun keeps a few kB per chunk until it writes the file's
+# footer (one chunk per entity per batch), so memory grows with the number of batches
+# (`quadmpc bench soak`, README).
+RECORDING_BATCH_S = 10.0
 
 
 @dataclass(frozen=True)
@@ -115,8 +119,9 @@ def run_walk(config: WalkConfig, extra_hooks: tuple = (), extra_scalars=None) ->
 
         recording_path = out_dir / RECORDING_FILE
         recorder = RunRecorder(recording_path, robot.mj_model, run_name=config.name,
-                               config=config_json, provenance=prov,
-                               robot_every_n_steps=1)
+                               config=config_json, provenance=prov, robot_every_n_steps=1,
+                               batch_ticks=max(1, round(RECORDING_BATCH_S
+                                                        * config.loop.mpc_rate_hz)))
         recorder_hook = RecorderHook(recorder, extra_scalars)
         hooks.append(recorder_hook)
     hooks.append(ProgressHook(config.loop.n_ticks, config.name, config.progress))

@@ -68,9 +68,9 @@ def test_a_terminating_signal_saves_the_run(tmp_path, signum):
                              str(tmp_path)], cwd=REPO, env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
-        # the temporary recording is growing: the loop is running
-        _wait_for(lambda: any(p.stat().st_size > 50_000 for p in tmp_path.glob(".recording*")),
-                  120.0, proc)
+        # the recorder opens its temporary file right before the first tick
+        _wait_for(lambda: any(tmp_path.glob(".recording*")), 120.0, proc)
+        time.sleep(2.0)
         proc.send_signal(signum)
         _, stderr = proc.communicate(timeout=60)
     finally:

@@ -218,3 +218,45 @@ def test_stepping_by_hand_equals_run_and_hooks_see_every_tick():
     for a, b in zip(keep.records, records):
         np.testing.assert_array_equal(a.base_pos_world_m, b.base_pos_world_m)
         np.testing.assert_array_equal(a.plan.xs, b.plan.xs)
+
+
+@pytest.mark.parametrize("kwargs, fields", [
+    ({"duration_s": float("nan")}, ("duration_s",)),
+    ({"duration_s": float("inf")}, ("duration_s",)),
+    ({"duration_s": 0.001}, ("duration_s", "mpc_rate_hz")),  # below one 20 ms tick
+    ({"physics_dt_s": float("nan")}, ("physics_dt_s",)),
+    ({"seed": -1}, ("seed",)),
+    ({"initial_joint_noise_rad": -0.1}, ("initial_joint_noise_rad",)),
+    ({"initial_joint_noise_rad": float("nan")}, ("initial_joint_noise_rad",)),
+    ({"duration_s": 1.0, "pushes": (Push(5.0, 0.1, (0.0, 150.0, 0.0)),)}, ("pushes", "duration_s")),
+])
+def test_loop_config_rejects_what_the_loop_cannot_run(kwargs, fields):
+    with pytest.raises(SimConfigError) as exc:
+        LoopConfig(**kwargs)
+    assert exc.value.fields == fields
+
+
+@pytest.mark.parametrize("build", [
+    lambda: Push(float("nan"), 0.1, (0.0, 0.0, 0.0)),
+    lambda: Push(0.0, float("inf"), (0.0, 0.0, 0.0)),
+    lambda: Push(0.0, 0.1, (float("nan"), 0.0, 0.0)),
+])
+def test_pushes_must_be_finite(build):
+    with pytest.raises(SimConfigError, match="push"):
+        build()
+
+
+@pytest.mark.parametrize("build", [
+    lambda: VelocityCommand(float("nan")),
+    lambda: VelocityCommand(0.0, float("inf")),
+    lambda: VelocityCommand(1e300),
+    lambda: VelocityCommand(0.0, 0.0, -6.0),
+    lambda: CommandProfile((0.0, float("nan")), (VelocityCommand(), VelocityCommand())),
+    lambda: MpcConfig(friction_coefficient=float("nan")),
+    lambda: MpcConfig(stage_dt_s=float("nan")),
+])
+def test_commands_and_controller_settings_must_be_finite_and_in_range(build):
+    from mpc.exceptions import MpcError
+
+    with pytest.raises(MpcError):
+        build()
