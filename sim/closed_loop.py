@@ -2,6 +2,11 @@
 physics step. Lockstep: the MPC sees the state at its tick and its plan applies from that instant,
 so results do not depend on wall time.
 
+Simulator health: MuJoCo resets the state to the model's reference pose when positions,
+velocities or accelerations become NaN, infinite or huge ("unstable QACC"), and counts it in
+`data.warning`. The loop reads those counters after every physics step; a reset ends the run with
+status "simulation_unstable" at the time of the last good step, like a fall.
+
 Each physics step uses MuJoCo's split step: `mj_step1` computes kinematics and bias forces of the
 current state, the low-level controller (sim.low_level) computes the joint torques from them, the
 physics hooks act (pushes), then `mj_step2` integrates. The plan's joint angles are interpolated
@@ -11,6 +16,7 @@ linearly between stages, its joint velocities and forces held per stage.
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -25,9 +31,10 @@ from mpc.reference import CommandProfile, VelocityCommand
 from robots.conventions import rotation_from_quat_wxyz
 from sim.contacts import foot_body_ids, foot_contact_forces, foot_slip_speeds
 from sim.disturbances import Push, PushDisturbance
-from sim.exceptions import SimConfigError
+from sim.exceptions import RunTerminated, SimConfigError
 from sim.hooks import PhysicsHook, TickHook
 from sim.low_level import JointPdGains, LowLevelController
+from sim.metrics import TickSeries
 from sim.terrain import Scene
 
 
@@ -65,18 +72,36 @@ class LoopConfig:
     compiled_low_level: bool = True
 
     def __post_init__(self) -> None:
-        if self.duration_s <= 0:
-            raise SimConfigError(f"duration_s must be > 0, got {self.duration_s}")
-        if self.physics_dt_s <= 0 or self.mpc_rate_hz <= 0:
-            raise SimConfigError(
-                f"physics_dt_s ({self.physics_dt_s}) and mpc_rate_hz ({self.mpc_rate_hz}) must be > 0")
+        for name in ("duration_s", "physics_dt_s", "mpc_rate_hz", "torque_limit_nm",
+                     "fall_height_m", "fall_tilt_rad"):
+            value = getattr(self, name)
+            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
+                raise SimConfigError(f"{name} must be a finite number > 0, got {value!r}",
+                                     fields=(name,))
         ratio = 1.0 / (self.mpc_rate_hz * self.physics_dt_s)
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise SimConfigError(
                 f"the MPC period 1/{self.mpc_rate_hz} Hz = {1 / self.mpc_rate_hz:.6g} s must be a whole "
-                f"number of physics steps of {self.physics_dt_s} s (ratio {ratio:.6g})")
-        if self.torque_limit_nm <= 0:
-            raise SimConfigError(f"torque_limit_nm must be > 0, got {self.torque_limit_nm}")
+                f"number of physics steps of {self.physics_dt_s} s (ratio {ratio:.6g})",
+                fields=("mpc_rate_hz", "physics_dt_s"))
+        if self.duration_s * self.mpc_rate_hz < 1.0 - 1e-9:
+            raise SimConfigError(
+                f"duration_s = {self.duration_s} s is shorter than one MPC tick "
+                f"(1/{self.mpc_rate_hz} Hz = {1 / self.mpc_rate_hz:.6g} s)",
+                fields=("duration_s", "mpc_rate_hz"))
+        noise = self.initial_joint_noise_rad
+        if not (isinstance(noise, numbers.Real) and math.isfinite(noise) and noise >= 0):
+            raise SimConfigError(f"initial_joint_noise_rad must be a finite number >= 0, got {noise!r}",
+                                 fields=("initial_joint_noise_rad",))
+        if not isinstance(self.seed, numbers.Integral) or isinstance(self.seed, bool) or self.seed < 0:
+            raise SimConfigError(f"seed must be an int >= 0 (numpy seeds are non-negative), "
+                                 f"got {self.seed!r}", fields=("seed",))
+        for i, push in enumerate(self.pushes):
+            if push.start_s >= self.duration_s:
+                raise SimConfigError(
+                    f"push {i} starts at {push.start_s} s, at or after the end of the run "
+                    f"(duration_s = {self.duration_s} s): it would never act",
+                    fields=("pushes", "duration_s"))
 
     @property
     def steps_per_tick(self) -> int:
@@ -94,7 +119,11 @@ SLIP_SETTLE_TICKS = 3
 
 @dataclass(frozen=True)
 class TickRecord:
-    """What the loop measured at one MPC tick (velocities averaged over the previous tick)."""
+    """What the loop measured at one MPC tick (velocities averaged over the previous tick).
+
+    The loop hands it to the tick hooks and `step()` returns it; the run keeps only its scalars
+    (`LoopOutcome.series`), so a caller who wants the records keeps them itself.
+    """
 
     tick: int
     time_s: float
@@ -115,16 +144,39 @@ class TickRecord:
     extras: dict[str, float] = field(default_factory=dict)  # hooks add per-tick metrics here
 
 
+# MuJoCo's warnings whose check resets the state (mj_checkPos, mj_checkVel, mj_checkAcc).
+STATE_RESET_WARNINGS: tuple[mujoco.mjtWarning, ...] = (
+    mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+def simulator_warnings(data: mujoco.MjData) -> dict[str, int]:
+    """MuJoCo's non-zero warning counters ("mjWARN_BADQACC" -> count) since the last reset."""
+    numbers = data.warning.number
+    return {name: int(numbers[int(w)]) for name, w in mujoco.mjtWarning.__members__.items()
+            if name.startswith("mjWARN_") and numbers[int(w)]}
+
+
 @dataclass
 class LoopOutcome:
-    records: list[TickRecord]
+    """How a run ended, and its per-tick scalars (`series`, see `sim.metrics.TickSeries`)."""
+
+    series: TickSeries = field(default_factory=TickSeries)
     fell: bool = False
     fall_time_s: float | None = None
-    status: str = "running"  # finished | fell | exception: ... | interrupted
+    status: str = "running"  # finished | fell | simulation_unstable | interrupted | terminated | exception: ...
+    simulation_unstable: bool = False
+    unstable_time_s: float | None = None  # the last good step before MuJoCo reset the state
+    simulator_warnings: dict[str, int] = field(default_factory=dict)
     sim_time_s: float = 0.0
     wall_time_s: float = 0.0
     physics_wall_time_s: float = 0.0
     hook_wall_time_s: float = 0.0
+
+    @property
+    def ticks(self) -> int:
+        """MPC ticks run."""
+        return len(self.series)
 
 
 class ClosedLoop:
@@ -167,6 +219,9 @@ class ClosedLoop:
         self._vel_sum, self._yaw_rate_sum, self._n_sum = np.zeros(3), 0.0, 0
         self._t_wall0 = 0.0
         self._ended = False
+        self._warning_numbers = self.data.warning.number  # a view: MuJoCo updates it in place
+        self._reset_warning_index = [int(w) for w in STATE_RESET_WARNINGS]
+        self._last_good_time_s = 0.0
         self.last_outcome: LoopOutcome | None = None
 
     def reset(self, seed: int | None = None) -> None:
@@ -187,7 +242,8 @@ class ClosedLoop:
         self._contact_streak = np.zeros(self.robot.n_feet, dtype=np.int64)
         self._t_wall0 = time.perf_counter()
         self._ended = False
-        self.last_outcome = LoopOutcome(records=[])
+        self._last_good_time_s = float(self.data.time)
+        self.last_outcome = LoopOutcome()
 
     @property
     def outcome(self) -> LoopOutcome:
@@ -197,9 +253,11 @@ class ClosedLoop:
 
     @property
     def done(self) -> bool:
-        """True once the configured duration is reached, the robot fell or the run ended."""
+        """True once the configured duration is reached, the robot fell, the simulation became
+        unstable or the run ended."""
         outcome = self.outcome
-        return self._ended or outcome.fell or self._tick >= self.config.n_ticks
+        return (self._ended or outcome.fell or outcome.simulation_unstable
+                or self._tick >= self.config.n_ticks)
 
     # ---- measurements ------------------------------------------------------------------------
     def _fallen(self, pitch_rad: float, roll_rad: float) -> bool:
@@ -223,8 +281,9 @@ class ClosedLoop:
         forces = plan.us[k][:, ix.FORCES].reshape(n_steps, ix.N_FEET, 3)
         return q_ref, qd_ref, forces, plan.contact[k]
 
-    def _physics_step(self, refs: tuple[np.ndarray, ...], step: int) -> None:
-        """One physics step with the NumPy reference torque law (compiled_low_level=False)."""
+    def _physics_step(self, refs: tuple[np.ndarray, ...], step: int) -> bool:
+        """One physics step with the NumPy reference torque law (compiled_low_level=False);
+        False when MuJoCo found the state unstable and reset it."""
         d = self.data
         mujoco.mj_step1(self.model, d)
         q_ref, qd_ref, forces, stance = refs
@@ -232,15 +291,26 @@ class ClosedLoop:
         for hook in self.physics_hooks:
             hook.before_physics_step(self.model, d)
         mujoco.mj_step2(self.model, d)
+        return self._healthy()
 
-    def _physics_step_compiled(self, step: int) -> None:
-        """One physics step of the tick prepared with `LowLevelController.prepare_tick`."""
+    def _physics_step_compiled(self, step: int) -> bool:
+        """One physics step of the tick prepared with `LowLevelController.prepare_tick`; False
+        when MuJoCo found the state unstable and reset it."""
         d, m = self.data, self.model
         mujoco.mj_step1(m, d)
         self.low_level.apply_step(d, step)
         for hook in self.physics_hooks:
             hook.before_physics_step(m, d)
         mujoco.mj_step2(m, d)
+        return self._healthy()
+
+    def _healthy(self) -> bool:
+        """False when one of MuJoCo's state-reset warnings fired in the last step."""
+        numbers = self._warning_numbers
+        if any(numbers[i] for i in self._reset_warning_index):
+            return False
+        self._last_good_time_s = float(self.data.time)
+        return True
 
     # ---- the loop ----------------------------------------------------------------------------
     def step(self) -> TickRecord | None:
@@ -294,10 +364,12 @@ class ClosedLoop:
         # views into MjData, updated in place by every step
         qvel, base_rot_z = d.qvel, d.xmat[self._base_body, 6:9]
         for step in range(cfg.steps_per_tick):
-            if compiled:
-                self._physics_step_compiled(step)
-            else:
-                self._physics_step(refs, step)
+            healthy = (self._physics_step_compiled(step) if compiled
+                       else self._physics_step(refs, step))
+            if not healthy:
+                outcome.simulation_unstable, outcome.status = True, "simulation_unstable"
+                outcome.unstable_time_s = self._last_good_time_s
+                break
             vel_sum += qvel[0:3]
             # world yaw rate = third row of R times omega_body (R from the step's kinematics,
             # computed by mj_step1 at the start of the step)
@@ -307,17 +379,23 @@ class ClosedLoop:
         t_hooks = time.perf_counter()
         record.wall_times_s["simulate"] = t_hooks - t_phys
         outcome.physics_wall_time_s += t_hooks - t_phys
-        outcome.records.append(record)
-        for hook in self.hooks:
-            hook.on_tick(self, record)
-        record.wall_times_s["log"] = time.perf_counter() - t_hooks
-        outcome.hook_wall_time_s += record.wall_times_s["log"]
-        self._tick += 1
+        try:
+            for hook in self.hooks:
+                hook.on_tick(self, record)
+        finally:  # the tick happened even if a hook failed: it counts in the summary
+            record.wall_times_s["log"] = time.perf_counter() - t_hooks
+            outcome.hook_wall_time_s += record.wall_times_s["log"]
+            outcome.series.append(record)
+            self._tick += 1
         return record
 
     def finish(self, status: str | None = None) -> LoopOutcome:
-        """End the run: set its status (default: "finished", or "fell"), fill the times and let
-        every tick hook close its outputs. Idempotent."""
+        """End the run: set its status (default: "finished", "fell" or "simulation_unstable"),
+        fill the times and let every tick hook close its outputs. Idempotent.
+
+        Every hook's `on_end` runs even when an earlier one raises; the first error is raised
+        after all of them.
+        """
         outcome = self.outcome
         if self._ended:
             return outcome
@@ -326,17 +404,26 @@ class ClosedLoop:
             outcome.status = status
         elif outcome.status == "running":
             outcome.status = "fell" if outcome.fell else "finished"
-        outcome.sim_time_s = float(self.data.time)
+        outcome.sim_time_s = (self._last_good_time_s if outcome.simulation_unstable
+                              else float(self.data.time))
+        outcome.simulator_warnings = simulator_warnings(self.data)
         outcome.wall_time_s = time.perf_counter() - self._t_wall0
+        first_error: BaseException | None = None
         for hook in self.hooks:
-            hook.on_end(self, outcome)
+            try:
+                hook.on_end(self, outcome)
+            except BaseException as exc:  # noqa: BLE001 - re-raised below, after every hook
+                first_error = first_error or exc
+        if first_error is not None:
+            raise first_error
         return outcome
 
     def run(self) -> LoopOutcome:
-        """`step()` to the configured duration or a fall, then `finish()`.
+        """`step()` to the configured duration, a fall or an unstable simulation, then `finish()`.
 
         A controller exception ends the run with status "exception: ..." after the hooks have
-        closed their outputs, then propagates; Ctrl-C ends it with status "interrupted".
+        closed their outputs, then propagates; Ctrl-C ends it with status "interrupted", SIGTERM
+        or SIGHUP (as `RunTerminated`, see `experiments.signals`) with "terminated".
         """
         if self.last_outcome is None or self._ended:
             self.reset()
@@ -346,6 +433,9 @@ class ClosedLoop:
                 pass
         except KeyboardInterrupt:
             status = "interrupted"
+            raise
+        except RunTerminated:
+            status = "terminated"
             raise
         except Exception as exc:
             status = f"exception: {type(exc).__name__}: {exc}"

@@ -1,4 +1,8 @@
-"""Run metrics from tick records: tracking errors, timings, failures.
+"""Run metrics from the per-tick scalars of a run: tracking errors, timings, failures.
+
+A run keeps a `TickSeries`, not its tick records: a record holds the tick's plan and QP (about
+0.8 MB at N = 25), a series row a few dozen floats, so memory stays flat over long runs while
+the summary is computed from exactly the same numbers.
 
 Speed and yaw-rate errors compare the command with the base velocity in the heading frame. A trot
 makes the base velocity oscillate within each gait cycle, so the `mean_*` errors use the velocity
@@ -9,9 +13,94 @@ averaged over a sliding window of one gait period (what a user means by "walks a
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+
+_INITIAL_ROWS = 256
+WALL_PREFIX = "wall/"  # series keys of the tick's wall-time phases ("wall/solve", ...)
+EXTRAS_PREFIX = "extras/"  # series keys of the hooks' per-tick metrics ("extras/cost/gap_rel")
+
+
+class TickSeries:
+    """Per-tick scalars (and small fixed-size vectors) of a run, stored column by column.
+
+    Columns grow by doubling; a key missing at some tick reads NaN there, so hooks may add
+    metrics on some ticks only. Status counts are kept as counts.
+    """
+
+    def __init__(self) -> None:
+        self._n = 0
+        self._columns: dict[str, np.ndarray] = {}
+        self.status_counts: dict[str, int] = {}
+        self.extension_counts: dict[str, int] = {}  # emulator: ticks each extension was used
+        self.network_size: dict[str, int] | None = None  # emulator: the network of its solves
+
+    def __len__(self) -> int:
+        return self._n
+
+    def keys(self) -> list[str]:
+        return list(self._columns)
+
+    def column(self, key: str, shape: tuple[int, ...] = ()) -> np.ndarray:
+        """(ticks, *shape) float64 values of `key` (a copy; NaN-filled when never set)."""
+        col = self._columns.get(key)
+        if col is None:
+            return np.full((self._n, *shape), np.nan)
+        return col[:self._n].copy()
+
+    def append_row(self, row: Mapping[str, Any], status: str | None = None) -> None:
+        """Add one tick: key -> float or fixed-shape array; `status` is counted."""
+        n = self._n
+        for key, value in row.items():
+            value = np.asarray(value, dtype=np.float64)
+            col = self._columns.get(key)
+            if col is None or col.shape[0] <= n:
+                grown = np.full((max(_INITIAL_ROWS, 2 * (n + 1)), *value.shape), np.nan)
+                if col is not None:
+                    grown[:n] = col[:n]
+                self._columns[key] = col = grown
+            col[n] = value
+        if status is not None:
+            self.status_counts[status] = self.status_counts.get(status, 0) + 1
+        self._n = n + 1
+
+    def append(self, record: Any) -> None:
+        """Add what the summary, the plots and the benchmarks read from one tick record."""
+        plan = record.plan
+        result = plan.result
+        cmd = record.command
+        row: dict[str, Any] = {
+            "time_s": record.time_s, "base_pos_world_m": record.base_pos_world_m,
+            "base_vel_world_mps": record.base_vel_world_mps, "yaw_rad": record.yaw_rad,
+            "yaw_rate_radps": record.yaw_rate_radps, "roll_rad": record.roll_rad,
+            "pitch_rad": record.pitch_rad,
+            "command": (cmd.vx_mps, cmd.vy_mps, cmd.yaw_rate_radps),
+            "solve_time_s": result.solve_time_s, "tick_time_s": plan.timings_s["tick"],
+            "iterations": result.iterations, "applied": float(plan.applied_new_solution),
+            "qp_variables": plan.qp.n_variables,
+            "foot_slip_speed_mps": record.foot_slip_speed_mps,
+            "first_stage_forces_world_n": plan.us[0, :12].reshape(4, 3),
+            "first_stage_stance": plan.contact[0].astype(float),
+            "equality_only_qp": float(plan.qp.n_ineq == 0 and not np.any(np.isfinite(plan.qp.lb))
+                                      and not np.any(np.isfinite(plan.qp.ub))),
+        }
+        extras = result.extras
+        if "faithful_to_loihi" in extras:  # a solver that labels its departures from the chip
+            row["faithful_to_loihi"] = float(bool(extras["faithful_to_loihi"]))
+            for name in extras.get("extensions_used", ()):
+                self.extension_counts[name] = self.extension_counts.get(name, 0) + 1
+            if self.network_size is None and "network_size" in extras:
+                self.network_size = dict(extras["network_size"])
+        row.update({WALL_PREFIX + k: v for k, v in record.wall_times_s.items()})
+        row.update({EXTRAS_PREFIX + k: v for k, v in record.extras.items()})
+        self.append_row(row, status=result.status.value)
+
+    def extras(self) -> dict[str, np.ndarray]:
+        """Hook metric -> per-tick values (NaN where a tick did not set it)."""
+        return {k.removeprefix(EXTRAS_PREFIX): self.column(k) for k in self._columns
+                if k.startswith(EXTRAS_PREFIX)}
 
 
 def percentiles(values: np.ndarray) -> dict[str, float]:
@@ -41,16 +130,6 @@ def moving_average(values: np.ndarray, window: int) -> np.ndarray:
     return (csum[idx] - csum[lo]) / counts
 
 
-def stance_slip_speeds(records: list) -> np.ndarray:
-    """Tangential contact-point speeds [m/s] of feet in contact at two consecutive ticks that the
-    tick's plan has in stance: the slip a soft friction cone could cause."""
-    if not records:
-        return np.zeros(0)
-    slip = np.array([r.foot_slip_speed_mps for r in records])
-    stance = np.array([r.plan.contact[0] for r in records])
-    return slip[stance & np.isfinite(slip)]
-
-
 def force_constraint_violations(forces_world_n: np.ndarray, stance: np.ndarray,
                                 friction_coefficient: float) -> tuple[float, float]:
     """(cone, unilateral) violation [N] of planned foot forces (4, 3) on the stance feet:
@@ -62,35 +141,20 @@ def force_constraint_violations(forces_world_n: np.ndarray, stance: np.ndarray,
     return float(max(cone.max(), 0.0)), float(max((-f[:, 2]).max(), 0.0))
 
 
-def first_stage_force_violations(records: list, friction_coefficient: float) -> np.ndarray:
+def stance_slip_speeds(ticks: TickSeries) -> np.ndarray:
+    """Tangential contact-point speeds [m/s] of settled feet (sim.closed_loop) that the tick's
+    plan has in stance: the slip a soft friction cone could cause."""
+    slip = ticks.column("foot_slip_speed_mps", (4,))
+    stance = ticks.column("first_stage_stance", (4,)) == 1.0
+    return slip[stance & np.isfinite(slip)]
+
+
+def first_stage_force_violations(ticks: TickSeries, friction_coefficient: float) -> np.ndarray:
     """(T, 2) cone and unilateral violations [N] of each tick's applied first-stage forces."""
-    return np.array([force_constraint_violations(r.plan.us[0, :12].reshape(4, 3),
-                                                 r.plan.contact[0], friction_coefficient)
-                     for r in records]).reshape(-1, 2)
-
-
-def tracking_series(records: list, window_ticks: int) -> dict[str, np.ndarray]:
-    """Per-tick tracking signals used by the summary, the recording and the plots."""
-    if not records:
-        return {}
-    vel = np.array([r.base_vel_world_mps for r in records])
-    yaw = np.array([r.yaw_rad for r in records])
-    cmd = np.array([[r.command.vx_mps, r.command.vy_mps, r.command.yaw_rate_radps] for r in records])
-    v_head = heading_frame_velocity(vel, yaw)
-    yaw_rate = np.array([r.yaw_rate_radps for r in records])
-    v_avg = moving_average(v_head, window_ticks)
-    w_avg = moving_average(yaw_rate, window_ticks)
-    return {
-        "time_s": np.array([r.time_s for r in records]),
-        "vx_mps": v_head[:, 0], "vy_mps": v_head[:, 1], "yaw_rate_radps": yaw_rate,
-        "cmd_vx_mps": cmd[:, 0], "cmd_vy_mps": cmd[:, 1], "cmd_yaw_rate_radps": cmd[:, 2],
-        "speed_error_mps": np.linalg.norm(v_head - cmd[:, :2], axis=1),
-        "speed_error_avg_mps": np.linalg.norm(v_avg - moving_average(cmd[:, :2], window_ticks), axis=1),
-        "yaw_rate_error_avg_radps": np.abs(w_avg - moving_average(cmd[:, 2], window_ticks)),
-        "base_height_m": np.array([r.base_pos_world_m[2] for r in records]),
-        "roll_rad": np.array([r.roll_rad for r in records]),
-        "pitch_rad": np.array([r.pitch_rad for r in records]),
-    }
+    forces = ticks.column("first_stage_forces_world_n", (4, 3))
+    stance = ticks.column("first_stage_stance", (4,)) == 1.0
+    return np.array([force_constraint_violations(f, s, friction_coefficient)
+                     for f, s in zip(forces, stance)]).reshape(-1, 2)
 
 
 def _tail_statistics(values: np.ndarray) -> dict[str, float] | None:
@@ -102,38 +166,58 @@ def _tail_statistics(values: np.ndarray) -> dict[str, float] | None:
             "max": float(v.max()), "n": int(v.size)}
 
 
-def solver_labels(records: list) -> dict[str, Any]:
+def solver_labels(ticks: TickSeries) -> dict[str, Any]:
     """How far the run's solves departed from the published chip: the QP class of every tick,
     and for a solver that labels its solves (the emulator) the extensions it used and how many
     ticks were faithful to Loihi 2 (None for other solvers)."""
-    equality_only = sum(1 for r in records if r.plan.qp.n_ineq == 0
-                        and not np.any(np.isfinite(r.plan.qp.lb))
-                        and not np.any(np.isfinite(r.plan.qp.ub)))
-    labelled = [r.plan.result.extras for r in records if "faithful_to_loihi" in r.plan.result.extras]
+    faithful = ticks.column("faithful_to_loihi")
+    labelled = bool(np.any(np.isfinite(faithful)))
     return {
-        "equality_only_qp_ticks": int(equality_only),
-        "extensions_used": sorted({e for x in labelled for e in x.get("extensions_used", ())})
-        if labelled else None,
-        "faithful_to_loihi_ticks": sum(bool(x["faithful_to_loihi"]) for x in labelled)
-        if labelled else None,
-        "network_size": next((x["network_size"] for x in labelled if "network_size" in x), None),
+        "equality_only_qp_ticks": int(np.sum(ticks.column("equality_only_qp") == 1.0)),
+        "extensions_used": sorted(ticks.extension_counts) if labelled else None,
+        "faithful_to_loihi_ticks": int(np.sum(faithful == 1.0)) if labelled else None,
+        "network_size": ticks.network_size,
     }
 
 
-def summarize(records: list, outcome: Any, *, window_ticks: int, mpc_rate_hz: float,
+def tracking_series(series: TickSeries, window_ticks: int) -> dict[str, np.ndarray]:
+    """Per-tick tracking signals used by the summary, the recording and the plots."""
+    if not len(series):
+        return {}
+    vel = series.column("base_vel_world_mps", (3,))
+    yaw = series.column("yaw_rad")
+    cmd = series.column("command", (3,))
+    v_head = heading_frame_velocity(vel, yaw)
+    yaw_rate = series.column("yaw_rate_radps")
+    v_avg = moving_average(v_head, window_ticks)
+    w_avg = moving_average(yaw_rate, window_ticks)
+    return {
+        "time_s": series.column("time_s"),
+        "vx_mps": v_head[:, 0], "vy_mps": v_head[:, 1], "yaw_rate_radps": yaw_rate,
+        "cmd_vx_mps": cmd[:, 0], "cmd_vy_mps": cmd[:, 1], "cmd_yaw_rate_radps": cmd[:, 2],
+        "speed_error_mps": np.linalg.norm(v_head - cmd[:, :2], axis=1),
+        "speed_error_avg_mps": np.linalg.norm(v_avg - moving_average(cmd[:, :2], window_ticks), axis=1),
+        "yaw_rate_error_avg_radps": np.abs(w_avg - moving_average(cmd[:, 2], window_ticks)),
+        "base_height_m": series.column("base_pos_world_m", (3,))[:, 2],
+        "roll_rad": series.column("roll_rad"),
+        "pitch_rad": series.column("pitch_rad"),
+    }
+
+
+def summarize(ticks: TickSeries, outcome: Any, *, window_ticks: int, mpc_rate_hz: float,
               friction_coefficient: float) -> dict[str, Any]:
     """The metric part of summary.json (provenance and config are added by the caller)."""
-    n = len(records)
-    series = tracking_series(records, window_ticks)
+    n = len(ticks)
+    series = tracking_series(ticks, window_ticks)
     skip = min(window_ticks, max(n - 1, 0))  # the first window averages over the start transient
-    solve = np.array([r.plan.result.solve_time_s for r in records])
-    tick = np.array([r.plan.timings_s["tick"] for r in records])
-    statuses = [r.plan.result.status.value for r in records]
-    failures = int(sum(not r.plan.applied_new_solution for r in records))
+    solve = ticks.column("solve_time_s")
+    tick = ticks.column("tick_time_s")
+    failures = int(np.sum(ticks.column("applied") == 0.0))
     sim_time = outcome.sim_time_s
-    violations = first_stage_force_violations(records, friction_coefficient)
-    base0 = records[0].base_pos_world_m if records else np.zeros(3)
-    base1 = records[-1].base_pos_world_m if records else np.zeros(3)
+    violations = first_stage_force_violations(ticks, friction_coefficient)
+    base = ticks.column("base_pos_world_m", (3,))
+    base0 = base[0] if n else np.zeros(3)
+    base1 = base[-1] if n else np.zeros(3)
 
     def mean_or_nan(values: np.ndarray) -> float:
         return float(np.mean(values)) if values.size else float("nan")
@@ -142,6 +226,9 @@ def summarize(records: list, outcome: Any, *, window_ticks: int, mpc_rate_hz: fl
         "status": outcome.status,
         "fell": bool(outcome.fell),
         "fall_time_s": outcome.fall_time_s,
+        "simulation_unstable": bool(outcome.simulation_unstable),
+        "unstable_time_s": outcome.unstable_time_s,
+        "simulator_warnings": dict(outcome.simulator_warnings),
         "duration_s": float(sim_time),
         "ticks": n,
         "mean_speed_error_mps": mean_or_nan(series["speed_error_avg_mps"][skip:]) if n else math.nan,
@@ -155,12 +242,12 @@ def summarize(records: list, outcome: Any, *, window_ticks: int, mpc_rate_hz: fl
         "mpc_hz": float(mpc_rate_hz),
         "solve_time_ms": percentiles(1e3 * solve),
         "tick_time_ms": percentiles(1e3 * tick),
-        "iterations": percentiles(np.array([r.plan.result.iterations for r in records])),
+        "iterations": percentiles(ticks.column("iterations")),
         "real_time_factor": float(sim_time / outcome.wall_time_s) if outcome.wall_time_s > 0 else math.nan,
         "solver_failures": failures,
-        "solver_statuses": {s: statuses.count(s) for s in sorted(set(statuses))},
-        "stance_slip_speed_mps": _tail_statistics(stance_slip_speeds(records)),
+        "solver_statuses": {s: ticks.status_counts[s] for s in sorted(ticks.status_counts)},
+        "stance_slip_speed_mps": _tail_statistics(stance_slip_speeds(ticks)),
         "first_stage_cone_violation_n": _tail_statistics(violations[:, 0]),
         "first_stage_unilateral_violation_n": _tail_statistics(violations[:, 1]),
-        **solver_labels(records),
+        **solver_labels(ticks),
     }

@@ -83,6 +83,24 @@ def percentiles_of(costs: list[dict[str, Any] | None]) -> dict[str, Any]:
     return out
 
 
-def tick_costs(models: CostModels, records: list) -> dict[str, Any]:
-    """Percentiles of TTS/ETS/EDP over a closed-loop run's ticks (`sim.closed_loop.TickRecord`)."""
-    return percentiles_of([result_cost(models, r.plan.result) for r in records])
+_KEPT = ("basis", "tts_s", "ets_j", "edp_js", "messages", "synops", "packets")
+
+
+class TickCostHook:
+    """Loop hook pricing every tick's solve (`result_cost`) as it happens, keeping a few floats
+    per tick: the loop itself keeps no results. `percentiles()` gives the run's columns."""
+
+    def __init__(self, models: CostModels) -> None:
+        self.models = models
+        self.costs: list[dict[str, Any] | None] = []
+
+    def on_tick(self, loop: Any, record: Any) -> None:
+        cost = result_cost(self.models, record.plan.result)
+        self.costs.append(None if cost is None else {k: cost[k] for k in _KEPT if k in cost})
+
+    def on_end(self, loop: Any, outcome: Any) -> None:
+        pass
+
+    def percentiles(self) -> dict[str, Any]:
+        """Percentiles of TTS/ETS/EDP over the ticks seen (`percentiles_of`)."""
+        return percentiles_of(self.costs)

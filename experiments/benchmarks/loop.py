@@ -71,7 +71,7 @@ def _one_run(horizon: int, duration_s: float, solver: str, path: str, out_dir: P
     from experiments.runs.walk import WalkConfig, run_walk
     from mpc.controller import MpcConfig
     from sim.closed_loop import LoopConfig
-    from sim.metrics import percentiles
+    from sim.metrics import WALL_PREFIX, percentiles
 
     settings, compiled = path_settings(path, solver, formulation)
     clock = _CpuClock()
@@ -81,17 +81,18 @@ def _one_run(horizon: int, duration_s: float, solver: str, path: str, out_dir: P
                         output_dir=out_dir / f"N{horizon}-{path}", record=record, progress=False,
                         name=f"bench-loop-N{horizon}-{path}")
     result = run_walk(config, extra_hooks=(clock,))
-    recs = result.outcome.records
-    phases = {p: percentiles(1e3 * np.array([r.wall_times_s.get(p, 0.0) for r in recs]))
-              for p in PHASES}
-    total = np.array([sum(r.wall_times_s.get(p, 0.0) for p in PHASES) for r in recs])
-    log = np.array([r.wall_times_s.get("log", 0.0) for r in recs])
+    ticks = result.outcome.series
+    wall = {p: np.nan_to_num(ticks.column(WALL_PREFIX + p), nan=0.0) for p in PHASES}
+    phases = {p: percentiles(1e3 * wall[p]) for p in PHASES}
+    total = sum(wall[p] for p in PHASES) if len(ticks) else np.zeros(0)
+    log = wall["log"]
     cpu_s = (clock.end - clock.first) if clock.first is not None and clock.end is not None else 0.0
     sim_s = max(clock.ticks - 1, 0) / config.loop.mpc_rate_hz
     s = result.summary
+    variables = int(ticks.column("qp_variables")[0]) if len(ticks) else None
     return {
-        "horizon": horizon, "path": path, "variables": recs[0].plan.qp.n_variables if recs else None,
-        "ticks": len(recs), "fell": s["fell"], "phases_ms": phases, "tick_ms": s["tick_time_ms"],
+        "horizon": horizon, "path": path, "variables": variables,
+        "ticks": len(ticks), "fell": s["fell"], "phases_ms": phases, "tick_ms": s["tick_time_ms"],
         "loop_iteration_ms": percentiles(1e3 * total), "iterations": s["iterations"],
         "real_time_factor": s["real_time_factor"],
         "cpu_real_time_factor": sim_s / cpu_s if cpu_s > 0 else float("nan"),

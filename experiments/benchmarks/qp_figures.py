@@ -265,7 +265,7 @@ def write_report(results: dict[str, Any], path: Path) -> None:
              f"{results['config']['iterations']} iterations, host scale s = "
              f"{results['config']['scale_exponent']}, automatic step sizes."), "",
              "## Iterations to 8 % (paper, Loihi 2 on its ANYmal QPs: ~55)", "",
-             ("Tracking-cost gap (see experiments/bench_qp.py): first iteration meeting the "
+             ("Tracking-cost gap (see experiments/benchmarks/qp.py): first iteration meeting the "
              "criterion, mean ± std over the QPs that reach it (reached/total); 'settled': from "
              "then on for the rest of the budget; 'raw objective': the gap on the QP objective "
              "without its dropped constant, the paper's literal definition, which on our QPs "
@@ -313,7 +313,7 @@ def write_report(results: dict[str, Any], path: Path) -> None:
         lines.append(f"| {g} | {e['neurons']} | {e['synapses']} | {e.get('paper_neurons', '-')} "
                      f"| {e.get('paper_synapses', '-')} |")
     tm = results["time_model"]
-    lines += ["", "## Loihi 2 time model (a projection, experiments/loihi_time_model.py)", "",
+    lines += ["", "## Loihi 2 time model (a projection, neuro_solver/time_model.py)", "",
               (f"t_step = {tm['t_sync_s'] * 1e6:.3g} us + {tm['s_per_unit'] * 1e9:.3g} ns x "
               "(neurons + synapses) / cores, fitted on three published figures (core counts of "
               "the N = 100 sweep assumed: see the module). Projected runs use the per-core load "
@@ -333,7 +333,7 @@ def write_report(results: dict[str, Any], path: Path) -> None:
               "model and discretisation (dt = 0.02 s, second order) and our closed-loop states; "
               "J omits the constant of the tracking cost, as the paper's QP objective does."),
               "- Horizons and selection: " + ", ".join(groups) + "; QPs chosen across the spread "
-              "of the plan-change proxy (see experiments/bench_qp.py), not the paper's 10 per "
+              "of the plan-change proxy (see experiments/benchmarks/qp.py), not the paper's 10 per "
               "horizon from its own data.",
               ("- The emulator stands in for the chip (bit-exact on the published tutorial run); "
               "its CPU wall time is not a chip time. Loihi 2 times are projections only."), ""]

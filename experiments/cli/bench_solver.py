@@ -5,19 +5,26 @@ prints a table and writes JSON."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from experiments.benchmarks.solver import BACKENDS, DEFAULT_HORIZONS, run_bench
+from experiments.cli.arg_types import (
+    nonnegative_int,
+    positive_float,
+    positive_int,
+    positive_int_list,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--horizons", default=",".join(map(str, DEFAULT_HORIZONS)),
+    parser.add_argument("--horizons", type=positive_int_list, default=tuple(DEFAULT_HORIZONS),
                         help="synthetic MPC horizons N")
     parser.add_argument("--qp-dir", type=Path, help="use captured QP .npz files instead")
-    parser.add_argument("--iterations", type=int, default=100, help="iterations per timed run")
-    parser.add_argument("--repeats", type=int, default=7, help="timed runs per case (median)")
+    parser.add_argument("--iterations", type=positive_int, default=100,
+                        help="iterations per timed run")
+    parser.add_argument("--repeats", type=positive_int, default=7,
+                        help="timed runs per case (median)")
     parser.add_argument("--precision", choices=("fixed", "float", "both"), default="both")
     parser.add_argument("--no-friction", action="store_true",
                         help="equality-only synthetic QPs (Intel's solver class)")
@@ -25,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also time runs with event counting off")
     parser.add_argument("--backends", default=",".join(BACKENDS),
                         help="engine backends to time side by side (scipy, compiled)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=nonnegative_int, default=0)
     parser.add_argument("--out", type=Path, default=Path("bench_solver.json"))
     q = parser.add_argument_group("host QP solvers (--qp-solvers)")
     q.add_argument("--qp-solvers", action="store_true",
@@ -33,9 +40,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "OSQP, new paths beside the earlier ones, per tick along captured QPs")
     q.add_argument("--capture", type=Path, default=None, metavar="DIR",
                    help="a QP capture folder (walk --capture); default: capture a fresh trot")
-    q.add_argument("--capture-seconds", type=float, default=2.0,
+    q.add_argument("--capture-seconds", type=positive_float, default=2.0,
                    help="simulated seconds of the fresh capture (N = 25)")
-    q.add_argument("--accuracy-every", type=int, default=5,
+    q.add_argument("--accuracy-every", type=positive_int, default=5,
                    help="score against Clarabel at 1e-12 on every k-th tick")
 
 
@@ -45,12 +52,10 @@ def run_qp_solvers(args: argparse.Namespace) -> int:
         format_qp_solver_table,
         run_qp_solver_bench,
     )
+    from experiments.outputs import prepare_output_file, write_json
     from experiments.runs.provenance import provenance, to_jsonable
 
-    if args.accuracy_every < 1 or not args.capture_seconds > 0:
-        print("quadmpc bench solver: --accuracy-every must be >= 1 and --capture-seconds > 0",
-              file=sys.stderr)
-        return 2
+    prepare_output_file(args.out, option="--out")
     if args.capture is not None and not args.capture.is_dir():
         print(f"quadmpc bench solver: --capture {args.capture}: not a folder", file=sys.stderr)
         return 2
@@ -60,33 +65,29 @@ def run_qp_solvers(args: argparse.Namespace) -> int:
     report = run_qp_solver_bench(qp_dir, accuracy_every=args.accuracy_every)
     report["provenance"] = provenance(0)
     print(format_qp_solver_table(report))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(to_jsonable(report), indent=2))
+    write_json(args.out, to_jsonable(report))
     print(f"wrote {args.out}")
     return 0
 
 
 def run(args: argparse.Namespace) -> int:
+    from experiments.outputs import prepare_output_file
+
     if args.qp_solvers:
         return run_qp_solvers(args)
-    try:
-        horizons = [int(v) for v in args.horizons.split(",")]
-    except ValueError:
-        print(f"quadmpc bench solver: --horizons must be comma-separated ints, got "
-              f"{args.horizons!r}")
-        return 2
-    if args.iterations < 1 or args.repeats < 1:
-        print("quadmpc bench solver: --iterations and --repeats must be >= 1")
-        return 2
+    prepare_output_file(args.out, option="--out")
+    horizons = list(args.horizons)
     backends = tuple(b.strip() for b in args.backends.split(",") if b.strip())
     if not backends or set(backends) - set(BACKENDS):
         print(f"quadmpc bench solver: --backends must be a comma-separated subset of {BACKENDS}, "
-              f"got {args.backends!r}")
+              f"got {args.backends!r}", file=sys.stderr)
         return 2
     names = ["fixed", "float"] if args.precision == "both" else [args.precision]
     precisions = [(p, True) for p in names]
     if args.with_uncounted:
         precisions += [(p, False) for p in names]
+    from experiments.outputs import write_json
+
     rows = run_bench(horizons, args.qp_dir, args.iterations, args.repeats, precisions,
                      not args.no_friction, args.seed, backends)
     print(f"{'qp':>10} {'precision':>9} {'counters':>8} {'n':>6} {'neurons':>8} {'(paper)':>8} "
@@ -103,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         if len(backends) > 1:
             line += f" {r['scipy_over_compiled']:>14.2f} {r['bit_identical']!s:>9}"
         print(line)
-    args.out.write_text(json.dumps({"iterations": args.iterations, "repeats": args.repeats,
-                                    "backends": list(backends), "rows": rows}, indent=2))
+    write_json(args.out, {"iterations": args.iterations, "repeats": args.repeats,
+                          "backends": list(backends), "rows": rows})
     print(f"wrote {args.out}")
     return 0

@@ -10,9 +10,9 @@ plots. The emulator's inequality rows and bounds are labelled extensions (not on
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
+from experiments.cli.arg_types import positive_int, positive_int_list
 from experiments.cli.options import add_scenario_arguments, scenario_from_args
 
 
@@ -21,9 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma-separated: osqp, neuro (= neuro-fixed), neuro-float, pipg, clarabel")
     parser.add_argument("--reference", default="piqp", choices=["piqp", "osqp", "clarabel", "none"],
                         help="shadow reference solving every tick's QP (none: pure speed runs)")
-    parser.add_argument("--iterations", type=int, default=None,
+    parser.add_argument("--iterations", type=positive_int, default=None,
                         help="PIPG iterations per tick for neuro/pipg (default: the emulator's)")
-    parser.add_argument("--sweep-iterations", default=None, metavar="N1,N2,...",
+    parser.add_argument("--sweep-iterations", type=positive_int_list, default=None,
+                        metavar="N1,N2,...",
                         help="run the fixed-point emulator at each iteration budget instead of "
                              "--solvers, e.g. 20,55,100,300")
     parser.add_argument("--out", type=Path, default=Path("runs/compare"), help="output folder")
@@ -33,6 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from experiments.cli.options import naming
+    from experiments.exceptions import ConfigError
+    from experiments.outputs import prepare_output_dir
     from experiments.runs.compare import (
         CompareConfig,
         format_table,
@@ -42,46 +46,36 @@ def run(args: argparse.Namespace) -> int:
     )
     from experiments.runs.walk import WalkConfig
     from mpc.controller import FORMULATIONS
-    from mpc.exceptions import MpcError
-    from qp.exceptions import QpError
-    from sim.exceptions import SimError
 
-    try:
-        formulations = [f.strip() for f in args.formulation.split(",") if f.strip()]
-        unknown = sorted(set(formulations) - set(FORMULATIONS))
-        if not formulations or unknown:
-            raise ValueError(f"--formulation {args.formulation!r}: use one or more of "
-                             f"{', '.join(FORMULATIONS)} (comma-separated)")
-        args.formulation = formulations[0]
-        mpc, loop, command = scenario_from_args(args)
-        suffix = (lambda form: f"@{form}") if len(formulations) > 1 else (lambda form: "")
-        if args.sweep_iterations:
-            try:
-                budgets = [int(b) for b in args.sweep_iterations.split(",") if b.strip()]
-            except ValueError:
-                raise ValueError(f"--sweep-iterations {args.sweep_iterations!r}: expected "
-                                 "comma-separated integers like 20,55,100") from None
-            if not budgets or min(budgets) < 1:
-                raise ValueError("--sweep-iterations needs positive integers")
-            runs = tuple(replace(parse_solver_spec("neuro", b, form),
-                                 label=f"neuro-fixed-{b}it{suffix(form)}")
-                         for form in formulations for b in budgets)
-        else:
+    formulations = [f.strip() for f in args.formulation.split(",") if f.strip()]
+    unknown = sorted(set(formulations) - set(FORMULATIONS))
+    if not formulations or unknown:
+        raise ConfigError(f"--formulation {args.formulation!r}: use one or more of "
+                          f"{', '.join(FORMULATIONS)} (comma-separated)")
+    args.formulation = formulations[0]
+    mpc, loop, command = scenario_from_args(args)
+    suffix = (lambda form: f"@{form}") if len(formulations) > 1 else (lambda form: "")
+    if args.sweep_iterations:
+        runs = tuple(replace(parse_solver_spec("neuro", b, form),
+                             label=f"neuro-fixed-{b}it{suffix(form)}")
+                     for form in formulations for b in args.sweep_iterations)
+    else:
+        with naming("--solvers"):
             runs = tuple(replace(run, label=run.label + suffix(form)) for form in formulations
                          for run in (parse_solver_spec(s, args.iterations, form)
                                      for s in args.solvers.split(",")))
-    except (MpcError, QpError, SimError, ValueError) as exc:
-        print(f"quadmpc compare: {exc}", file=sys.stderr)
-        return 2
+    labels = [r.label for r in runs]
+    repeated = sorted({label for label in labels if labels.count(label) > 1})
+    if repeated:
+        option = "--sweep-iterations" if args.sweep_iterations else "--solvers"
+        raise ConfigError(f"{option}: {', '.join(repeated)} given twice (each run writes the "
+                          f"folder of its label)")
+    prepare_output_dir(args.out, option="--out")
     scenario = WalkConfig(mpc=mpc, loop=loop, command=command, record=not args.no_record,
                           progress=not args.no_progress)
     config = CompareConfig(scenario=scenario, solvers=runs, reference=args.reference,
                            output_dir=args.out)
-    try:
-        combined = run_compare(config)
-    except ValueError as exc:
-        print(f"quadmpc compare: {exc}", file=sys.stderr)
-        return 2
+    combined = run_compare(config)
     print(format_table(combined["table"]))
     if args.sweep_iterations:
         path = plot_sweep(combined["table"], args.out)

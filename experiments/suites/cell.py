@@ -25,6 +25,8 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from experiments.outputs import write_json
+
 CELL_FILE = "cell.json"
 RESULT_FILE = "result.json"
 SUMMARY_FILE = "summary.json"
@@ -36,12 +38,22 @@ SUCCESS = "success"
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON through a temporary file and a rename, so a reader never sees half a file."""
+    """Write a suite file (cell, result, summary, scorecard) atomically, numpy values included."""
     from experiments.runs.provenance import to_jsonable
 
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(to_jsonable(data), indent=2))
-    os.replace(tmp, path)
+    write_json(path, to_jsonable(data))
+
+
+def last_log_line(folder: Path, max_chars: int = 300) -> str | None:
+    """The last non-empty line of a cell's log: for a crash it names the exception."""
+    try:
+        lines = (folder / LOG_FILE).read_text(errors="replace").splitlines()
+    except OSError:
+        return None
+    for line in reversed(lines):
+        if line.strip():
+            return line.strip()[:max_chars]
+    return None
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
@@ -122,12 +134,15 @@ def execute_cell(cell: dict[str, Any], cell_dir: str, record: bool = False) -> d
     if status == "crashed":
         detail = (f"killed by signal {signal.Signals(-code).name}" if code < 0
                   else f"exit code {code}")
+        last = last_log_line(folder) if code > 0 else None
+        if last:
+            detail = f"{detail}: {last}"
     elif status == "timeout":
         detail = f"still running after {timeout} s"
     elif status == "exception":
         detail = summary.get("status")
     elif status == "error":
-        detail = f"no summary (exit code {code}); see {LOG_FILE}"
+        detail = f"no summary (exit code {code}): {last_log_line(folder) or 'empty log'}"
     result = {"label": cell["label"], "config_hash": cell["config_hash"], "status": status,
               "detail": detail, "exit_code": code, "wall_time_s": time.perf_counter() - t0,
               "host": os.uname().nodename, **(headline(summary) if summary else {})}
@@ -151,13 +166,11 @@ class SubsampledHook:
         self.inner.on_end(loop, outcome)
 
 
-def projected_loihi(records: list, iterations: int | None) -> dict[str, Any] | None:
+def projected_loihi(size: dict[str, int] | None, iterations: int | None) -> dict[str, Any] | None:
     """The emulator's projected Loihi 2 time per tick (a projection, neuro_solver.time_model):
-    its network's neurons and synapses at the paper's fastest per-core load, times the budget."""
-    if not records or not iterations:
-        return None
-    size = records[-1].plan.result.extras.get("network_size")
-    if not size:
+    its network's neurons and synapses (`size`, the summary's network_size) at the paper's
+    fastest per-core load, times the budget."""
+    if not size or not iterations:
         return None
     from neuro_solver.time_model import fit_time_model, paper_calibration_points
 
@@ -194,15 +207,15 @@ def run_cell_here(folder: Path) -> int:
     code = 0
     try:
         result = run_walk(config, extra_hooks=hooks)
-        summary, records = result.summary, result.outcome.records
+        summary = result.summary
     except Exception:  # the summary says "exception: ..."; the traceback goes to the log
         traceback.print_exc()
         summary = json.loads((folder / SUMMARY_FILE).read_text()) if (folder / SUMMARY_FILE).is_file() else None
-        records, code = [], 3
+        code = 3
     if summary is not None:
         summary["reference"] = cell["reference"]
         summary["reference_every_n_ticks"] = cell["reference_every_n_ticks"]
-        summary["projected_loihi"] = (projected_loihi(records, solver.iterations_budget)
+        summary["projected_loihi"] = (projected_loihi(summary.get("network_size"), solver.iterations_budget)
                                       if solver.solver == "neuro" else None)
         summary["cell"] = {k: cell[k] for k in ("label", "config_hash", "seed")}
         write_json_atomic(folder / SUMMARY_FILE, to_jsonable(summary))

@@ -50,9 +50,9 @@ def test_paths_differ_only_in_how_the_work_is_done():
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--horizons", "ten"], "--horizons 'ten'"),
-    (["--repeats", "0"], "--repeats must be >= 1"),
-    (["--duration", "-1"], "--duration must be > 0"),
+    (["--horizons", "ten"], "argument --horizons: 'ten' is not an integer"),
+    (["--repeats", "0"], "argument --repeats"),
+    (["--duration", "-1"], "argument --duration"),
 ])
 def test_bench_loop_rejects_bad_input(tmp_path, capsys, argv, message):
     assert main(["bench", "loop", *argv, "--out", str(tmp_path)]) == 2

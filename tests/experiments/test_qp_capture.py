@@ -247,3 +247,18 @@ def test_chip_native_capture_exports_the_lava_layout(tmp_path):
     assert len(export_capture(tmp_path / "qps", tmp_path / "again", "lava")) == 5
     with pytest.raises(CaptureError, match="not among"):
         QpCaptureHook(tmp_path / "bad", export_layouts=("csv",))
+
+
+def test_solve_reads_a_capture_file(captured, capsys):
+    """`quadmpc solve` on a file `walk --capture` wrote: OSQP's default answer is Clarabel's."""
+    import json
+
+    from experiments.cli.main import main
+    from qp.registry import solve_once
+
+    directory, seen = captured
+    path = sorted(directory.glob("qp_*.npz"))[3]
+    reference = solve_once(seen[3], "clarabel")
+    assert main(["solve", str(path), "--solver", "osqp", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert abs(summary["objective"] - reference.objective) < 1e-6 * (1 + abs(reference.objective))

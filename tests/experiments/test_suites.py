@@ -116,6 +116,14 @@ def test_a_child_killed_by_a_signal_is_a_crashed_cell(tmp_path):
     assert out["status"] == "crashed" and out["detail"] == "killed by signal SIGKILL"
 
 
+def test_a_cell_whose_child_fails_names_the_cause_from_its_log(tmp_path):
+    cell = load_suite("smoke").cells()[0].as_dict()
+    cell["solver"] = {**cell["solver"], "formulation": "no_such_formulation"}
+    result = execute_cell(cell, str(tmp_path), False)
+    assert result["status"] in ("error", "crashed") and result["exit_code"] > 0
+    assert "no_such_formulation" in result["detail"], result["detail"]
+
+
 @pytest.mark.parametrize("k, n, low, high", [
     (81, 263, 0.2553, 0.3662), (15, 148, 0.0624, 0.1605), (0, 20, 0.0, 0.1611),
     (1, 29, 0.0061, 0.1718)])

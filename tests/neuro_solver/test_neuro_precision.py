@@ -86,12 +86,14 @@ def test_network_weights_are_the_exact_sums_of_the_synapse_layers(weights):
 
 def test_precision_options_are_labelled_and_leave_faithful_false():
     qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=2, friction=False, bounds=False), seed=0)
-    plain = NeuroSolver(NeuroSettings(iterations=5))
+    # the closed loop's host settings (nearest rounding): lava's floor quantiser puts Ruiz's unit
+    # maximum on mantissa 2**7, which is flagged as out of the chip's 8-bit range
+    plain = NeuroSolver(NeuroSettings.recommended_for_mpc(iterations=5))
     plain.setup(qp)
     r = plain.solve()
-    assert r.extras["faithful_to_loihi"]
+    assert r.counters["vector_overflow"] == [] and r.extras["faithful_to_loihi"]
     assert r.extras["option_labels"]["weight_synapses"] == "published"
-    two = NeuroSolver(NeuroSettings(iterations=5, weight_rounding="nearest", weight_synapses=2))
+    two = NeuroSolver(NeuroSettings.recommended_for_mpc(iterations=5, weight_synapses=2))
     two.setup(qp)
     r2 = two.solve()
     assert not r2.extras["faithful_to_loihi"]

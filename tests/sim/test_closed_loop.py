@@ -25,13 +25,32 @@ from sim.exceptions import SimConfigError
 RERUN = Path(sys.executable).with_name("rerun")
 
 
+class KeepRecords:
+    """Tick hook keeping every record (the loop itself keeps only the per-tick scalars)."""
+
+    def __init__(self):
+        self.records = []
+
+    def on_tick(self, loop, record):
+        self.records.append(record)
+
+    def on_end(self, loop, outcome):
+        pass
+
+
 def walk(tmp_path: Path, *, duration_s: float, command=VelocityCommand(0.5), gait=None,
-         pushes=(), record=False, **loop_kwargs):
+         pushes=(), record=False, hooks=(), **loop_kwargs):
     mpc = MpcConfig() if gait is None else MpcConfig(gait=gait)
     config = WalkConfig(mpc=mpc, loop=LoopConfig(duration_s=duration_s, pushes=pushes, **loop_kwargs),
                         command=CommandProfile.constant(command), output_dir=tmp_path,
                         record=record, progress=False)
-    return run_walk(config)
+    return run_walk(config, extra_hooks=hooks)
+
+
+def walk_records(tmp_path: Path, **kwargs) -> list:
+    keep = KeepRecords()
+    walk(tmp_path, hooks=(keep,), **kwargs)
+    return keep.records
 
 
 def test_trot_smoke(tmp_path):
@@ -61,9 +80,9 @@ def test_trot_smoke(tmp_path):
 
 def test_same_seed_same_run(tmp_path):
     kwargs = {"duration_s": 1.0, "initial_joint_noise_rad": 0.02, "seed": 7}
-    a = walk(tmp_path / "a", **kwargs).outcome.records
-    b = walk(tmp_path / "b", **kwargs).outcome.records
-    c = walk(tmp_path / "c", **{**kwargs, "seed": 8}).outcome.records
+    a = walk_records(tmp_path / "a", **kwargs)
+    b = walk_records(tmp_path / "b", **kwargs)
+    c = walk_records(tmp_path / "c", **{**kwargs, "seed": 8})
     assert len(a) == len(b)
     for ra, rb in zip(a, b):
         np.testing.assert_array_equal(ra.base_pos_world_m, rb.base_pos_world_m)
@@ -75,8 +94,8 @@ def test_compiled_and_reference_low_level_paths_run_the_same_walk(tmp_path):
     """The loop's compiled joint-controller path and the NumPy reference path (kept for the
     side-by-side benchmark) give the same run, bit for bit."""
     kwargs = {"duration_s": 0.6, "initial_joint_noise_rad": 0.02, "seed": 3}
-    a = walk(tmp_path / "a", compiled_low_level=True, **kwargs).outcome.records
-    b = walk(tmp_path / "b", compiled_low_level=False, **kwargs).outcome.records
+    a = walk_records(tmp_path / "a", compiled_low_level=True, **kwargs)
+    b = walk_records(tmp_path / "b", compiled_low_level=False, **kwargs)
     assert len(a) == len(b) == 30
     for ra, rb in zip(a, b):
         np.testing.assert_array_equal(ra.base_pos_world_m, rb.base_pos_world_m)
@@ -193,8 +212,8 @@ def test_stepping_by_hand_equals_run_and_hooks_see_every_tick():
         return ClosedLoop(robot, controller, state_from_mujoco, config.loop, config.command,
                           hooks, physics_hooks)
 
-    ticks, steps = Ticks(), Steps()
-    by_run = make((ticks,), (steps,))
+    ticks, steps, keep = Ticks(), Steps(), KeepRecords()
+    by_run = make((ticks, keep), (steps,))
     by_run.reset(seed=3)
     outcome = by_run.run()
     assert outcome.status == "finished" and ticks.ticks == list(range(10)) and ticks.ends == 1
@@ -208,6 +227,49 @@ def test_stepping_by_hand_equals_run_and_hooks_see_every_tick():
         records.append(record)
     assert by_hand.done and len(records) == 10
     by_hand.finish()
-    for a, b in zip(outcome.records, records):
+    assert outcome.ticks == len(keep.records) == 10
+    for a, b in zip(keep.records, records):
         np.testing.assert_array_equal(a.base_pos_world_m, b.base_pos_world_m)
         np.testing.assert_array_equal(a.plan.xs, b.plan.xs)
+
+
+@pytest.mark.parametrize("kwargs, fields", [
+    ({"duration_s": float("nan")}, ("duration_s",)),
+    ({"duration_s": float("inf")}, ("duration_s",)),
+    ({"duration_s": 0.001}, ("duration_s", "mpc_rate_hz")),  # below one 20 ms tick
+    ({"physics_dt_s": float("nan")}, ("physics_dt_s",)),
+    ({"seed": -1}, ("seed",)),
+    ({"initial_joint_noise_rad": -0.1}, ("initial_joint_noise_rad",)),
+    ({"initial_joint_noise_rad": float("nan")}, ("initial_joint_noise_rad",)),
+    ({"duration_s": 1.0, "pushes": (Push(5.0, 0.1, (0.0, 150.0, 0.0)),)}, ("pushes", "duration_s")),
+])
+def test_loop_config_rejects_what_the_loop_cannot_run(kwargs, fields):
+    with pytest.raises(SimConfigError) as exc:
+        LoopConfig(**kwargs)
+    assert exc.value.fields == fields
+
+
+@pytest.mark.parametrize("build", [
+    lambda: Push(float("nan"), 0.1, (0.0, 0.0, 0.0)),
+    lambda: Push(0.0, float("inf"), (0.0, 0.0, 0.0)),
+    lambda: Push(0.0, 0.1, (float("nan"), 0.0, 0.0)),
+])
+def test_pushes_must_be_finite(build):
+    with pytest.raises(SimConfigError, match="push"):
+        build()
+
+
+@pytest.mark.parametrize("build", [
+    lambda: VelocityCommand(float("nan")),
+    lambda: VelocityCommand(0.0, float("inf")),
+    lambda: VelocityCommand(1e300),
+    lambda: VelocityCommand(0.0, 0.0, -6.0),
+    lambda: CommandProfile((0.0, float("nan")), (VelocityCommand(), VelocityCommand())),
+    lambda: MpcConfig(friction_coefficient=float("nan")),
+    lambda: MpcConfig(stage_dt_s=float("nan")),
+])
+def test_commands_and_controller_settings_must_be_finite_and_in_range(build):
+    from mpc.exceptions import MpcError
+
+    with pytest.raises(MpcError):
+        build()

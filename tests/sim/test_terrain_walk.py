@@ -27,6 +27,23 @@ TERRAINS = {
 }
 
 
+class FootLog:
+    """Tick hook keeping what the tests read: the swing feet's planned footholds, the stance
+    feet's measured positions and the last base position (the loop keeps no tick records)."""
+
+    def __init__(self):
+        self.footholds, self.stance_feet, self.base_pos_world_m = [], [], None
+
+    def on_tick(self, loop, record):
+        plan = record.plan
+        self.footholds.append(plan.footholds_world_m[~plan.contact[0]])
+        self.stance_feet.append(record.foot_pos_world_m[plan.contact[0] & record.contact_measured])
+        self.base_pos_world_m = np.array(record.base_pos_world_m)
+
+    def on_end(self, loop, outcome):
+        pass
+
+
 @pytest.fixture(scope="module")
 def walks(tmp_path_factory):
     robot = load_robot()
@@ -38,33 +55,32 @@ def walks(tmp_path_factory):
                             command=CommandProfile.constant(VelocityCommand(0.5)),
                             output_dir=tmp_path_factory.mktemp(name), record=False, progress=False,
                             terrain=terrain)
-        out[name] = (run_walk(config), build_scene(robot, terrain, seed=config.loop.seed))
+        log = FootLog()
+        result = run_walk(config, extra_hooks=(log,))
+        out[name] = (result, log, build_scene(robot, terrain, seed=config.loop.seed))
     return out
 
 
 @pytest.mark.parametrize("name", sorted(TERRAINS))
 def test_footholds_sit_on_the_true_terrain(walks, name):
-    result, scene = walks[name]
+    result, log, scene = walks[name]
     assert result.summary["status"] == "finished"
     errors = []
-    for rec in result.outcome.records:
-        swinging = ~rec.plan.contact[0]
-        fh = rec.plan.footholds_world_m[swinging]
+    for fh in log.footholds:
         errors.extend(fh[:, 2] - FOOT_RADIUS_M - scene.ground_height_m(fh[:, 0], fh[:, 1]))
     assert len(errors) > 100
     assert np.max(np.abs(errors)) < 0.005
 
 
-def _stance_feet(result):
+def _stance_feet(log):
     """(K, 3) foot-sphere centres of every foot planned in stance and measured in contact."""
-    return np.concatenate([rec.foot_pos_world_m[rec.plan.contact[0] & rec.contact_measured]
-                           for rec in result.outcome.records])
+    return np.concatenate(log.stance_feet)
 
 
 @pytest.mark.parametrize("name", sorted(TERRAINS))
 def test_stance_feet_stand_on_the_ground_under_them(walks, name):
-    result, scene = walks[name]
-    feet = _stance_feet(result)
+    _, log, scene = walks[name]
+    feet = _stance_feet(log)
     gap = feet[:, 2] - FOOT_RADIUS_M - scene.ground_height_m(feet[:, 0], feet[:, 1])
     # MuJoCo's soft contact lets a loaded foot sink up to ~2 cm at touchdown; a foot on the
     # wrong level of the 5 cm step, or resting on its edge, would be 5 cm off
@@ -73,11 +89,11 @@ def test_stance_feet_stand_on_the_ground_under_them(walks, name):
 
 
 def test_the_trot_over_the_step_puts_feet_on_both_levels(walks):
-    result, scene = walks["step"]
-    feet = _stance_feet(result)
+    _, log, scene = walks["step"]
+    feet = _stance_feet(log)
     level = scene.ground_height_m(feet[:, 0], feet[:, 1])
     up = level > 0.04
     assert np.sum(up) > 50 and np.sum(~up) > 50
     assert np.all((level < 1e-9) | (np.abs(level - 0.05) < 1e-9))
     # the hind feet (0.36 m behind the base) came down off the platform's far end at 0.9 m
-    assert result.outcome.records[-1].base_pos_world_m[0] > 0.9 + 0.36 + 0.1
+    assert log.base_pos_world_m[0] > 0.9 + 0.36 + 0.1
