@@ -48,7 +48,10 @@ class TickSeries:
         col = self._columns.get(key)
         if col is None:
             return np.full((self._n, *shape), np.nan)
-        return col[:self._n].copy()
+        out = np.full((self._n, *col.shape[1:]), np.nan)
+        m = min(self._n, col.shape[0])  # a key last set long ago has fewer rows
+        out[:m] = col[:m]
+        return out
 
     def append_row(self, row: Mapping[str, Any], status: str | None = None) -> None:
         """Add one tick: key -> float or fixed-shape array; `status` is counted."""
@@ -58,8 +61,8 @@ class TickSeries:
             col = self._columns.get(key)
             if col is None or col.shape[0] <= n:
                 grown = np.full((max(_INITIAL_ROWS, 2 * (n + 1)), *value.shape), np.nan)
-                if col is not None:
-                    grown[:n] = col[:n]
+                if col is not None:  # a key set on some ticks only may lag behind n
+                    grown[:col.shape[0]] = col
                 self._columns[key] = col = grown
             col[n] = value
         if status is not None:
