@@ -1,7 +1,7 @@
 """Time to solution, energy to solution and energy-delay product per solve (TTS, ETS, EDP), the
 paper's comparison, for the emulator (a PROJECTION of the chip: `neuro_solver.time_model` and
 `neuro_solver.energy_model`) and for CPU solvers (measured solve time x a labelled package power,
-`experiments.benchmarks.cpu_energy`). Used by `compare` and `bench qp`.
+`experiments.benchmarks.cpu_energy`). Used by `compare`, `bench qp` and the suite scorecard.
 
 The emulator's chip mapping follows `bench qp`: the cores that give the network the per-core load
 of the paper's fastest published configuration (`LoihiTimeModel.cores_for`).
@@ -72,7 +72,8 @@ def percentiles_of(costs: list[dict[str, Any] | None]) -> dict[str, Any]:
     """p50/p99/mean of tts_s, ets_j and edp_js (and of messages and synops when the costs carry
     them) over ticks (None entries skipped), and the basis."""
     got = [c for c in costs if c is not None]
-    out: dict[str, Any] = {"basis": got[0]["basis"] if got else None, "ticks": len(got)}
+    out: dict[str, Any] = {"basis": got[0]["basis"] if got else None, "ticks": len(got),
+                           "cpu_power_w": got[0].get("cpu_power_w") if got else None}
     keys = ["tts_s", "ets_j", "edp_js"] + [k for k in ("messages", "synops", "packets")
                                             if got and all(k in c for c in got)]
     for key in keys:
@@ -83,7 +84,23 @@ def percentiles_of(costs: list[dict[str, Any] | None]) -> dict[str, Any]:
     return out
 
 
-_KEPT = ("basis", "tts_s", "ets_j", "edp_js", "messages", "synops", "packets")
+_KEPT = ("basis", "tts_s", "ets_j", "edp_js", "messages", "synops", "packets", "cpu_power_w")
+
+
+def cost_columns(cost: dict[str, Any] | None) -> dict[str, Any]:
+    """The TTS/ETS/EDP columns of a run (p50 over ticks; `experiments.benchmarks.energy_columns`):
+    a PROJECTION for the emulator, measured time x labelled CPU power for the others."""
+    if not cost or not cost.get("ticks"):
+        return {"tts_ms_p50": None, "ets_mj_p50": None, "edp_uJs_p50": None,
+                "messages_per_tick_p50": None, "synops_per_tick_p50": None, "cost_basis": None}
+
+    def p50(key: str, scale: float) -> float | None:
+        v = cost.get(key, {}).get("p50")
+        return None if v is None else scale * v
+
+    return {"tts_ms_p50": p50("tts_s", 1e3), "ets_mj_p50": p50("ets_j", 1e3),
+            "edp_uJs_p50": p50("edp_js", 1e6), "messages_per_tick_p50": p50("messages", 1.0),
+            "synops_per_tick_p50": p50("synops", 1.0), "cost_basis": cost.get("basis")}
 
 
 class TickCostHook:

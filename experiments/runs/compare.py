@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from experiments.benchmarks.energy_columns import cost_columns
 from experiments.runs.walk import WalkConfig, run_walk
 
 SOLVER_SPECS = ("osqp", "neuro", "neuro-fixed", "neuro-float", "pipg", "clarabel")
@@ -119,22 +120,6 @@ def _row(label: str, run: SolverRun, s: dict) -> dict[str, Any]:
         "loihi_projected_ms_per_tick": projected_loihi_ms_per_tick(s, run.iterations_budget),
         **cost_columns(s.get("cost_per_tick")),
     }
-
-
-def cost_columns(cost: dict[str, Any] | None) -> dict[str, Any]:
-    """The TTS/ETS/EDP columns of a run (p50 over ticks; `experiments.benchmarks.energy_columns`):
-    a PROJECTION for the emulator, measured time x labelled CPU power for the others."""
-    if not cost or not cost.get("ticks"):
-        return {"tts_ms_p50": None, "ets_mj_p50": None, "edp_uJs_p50": None,
-                "messages_per_tick_p50": None, "synops_per_tick_p50": None, "cost_basis": None}
-
-    def p50(key: str, scale: float) -> float | None:
-        v = cost.get(key, {}).get("p50")
-        return None if v is None else scale * v
-
-    return {"tts_ms_p50": p50("tts_s", 1e3), "ets_mj_p50": p50("ets_j", 1e3),
-            "edp_uJs_p50": p50("edp_js", 1e6), "messages_per_tick_p50": p50("messages", 1.0),
-            "synops_per_tick_p50": p50("synops", 1.0), "cost_basis": cost.get("basis")}
 
 
 def run_compare(config: CompareConfig) -> dict[str, Any]:

@@ -25,6 +25,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from experiments.benchmarks.energy_columns import CostModels, TickCostHook, cost_columns
 from experiments.outputs import write_json
 
 CELL_FILE = "cell.json"
@@ -89,6 +90,8 @@ def headline(summary: dict[str, Any]) -> dict[str, Any]:
         "solver_failures": summary.get("solver_failures"),
         "real_time_factor": summary.get("real_time_factor"),
         "projected_loihi_tick_ms": get("projected_loihi", "time_per_tick_ms"),
+        **cost_columns(summary.get("cost_per_tick")),
+        "cpu_power_w": get("cost_per_tick", "cpu_power_w"),
     }
 
 
@@ -198,12 +201,13 @@ def run_cell_here(folder: Path) -> int:
                          solver_settings=solver.solver_settings(), formulation=solver.formulation,
                          output_dir=folder, record=cell["record"], reference="none",
                          duration_s=cell["duration_s"], name=cell["label"])
-    hooks = ()
+    costs = TickCostHook(CostModels.default())
+    hooks: tuple = (costs,)
     if cell["reference"] != "none":
         from experiments.runs.shadow import ShadowReferenceHook
 
         shadow = ShadowReferenceHook(cell["reference"], config.mpc.horizon, config.mpc.formulation)
-        hooks = (SubsampledHook(shadow, cell["reference_every_n_ticks"]),)
+        hooks += (SubsampledHook(shadow, cell["reference_every_n_ticks"]),)
     code = 0
     try:
         result = run_walk(config, extra_hooks=hooks)
@@ -218,6 +222,7 @@ def run_cell_here(folder: Path) -> int:
         summary["projected_loihi"] = (projected_loihi(summary.get("network_size"), solver.iterations_budget)
                                       if solver.solver == "neuro" else None)
         summary["cell"] = {k: cell[k] for k in ("label", "config_hash", "seed")}
+        summary["cost_per_tick"] = costs.percentiles()
         write_json_atomic(folder / SUMMARY_FILE, to_jsonable(summary))
     return code
 

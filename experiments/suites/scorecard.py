@@ -10,6 +10,11 @@ Per row (one scenario, one solver column):
     stance_slip_p95_mps_median                   the cells' 95th-percentile stance-foot slip speed
     solve_time_ms_p50_median, solve_time_ms_p99_median
     projected_loihi_tick_ms                      emulator only: a projection (neuro_solver.time_model)
+    tts_ms_p50_median, ets_mj_p50_median, edp_uJs_p50_median, cost_basis
+                                                 time, energy and energy-delay product per tick
+                                                 (experiments.benchmarks.energy_columns): a
+                                                 PROJECTION for the emulator, measured solve time
+                                                 x a labelled CPU power for the others
 Tracking, gap, slip and time statistics are medians over the successful cells (a fallen cell's
 partial run is in its folder, not in these), so read them with the success rate.
 
@@ -27,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from experiments.outputs import atomic_path, write_text
 from experiments.suites.cell import SUCCESS, write_json_atomic
 from experiments.suites.suite import Cell, Suite, wilson_interval
 
@@ -36,7 +42,8 @@ ROW_COLUMNS = ("scenario", "solver", "solver_name", "formulation", "iterations_b
                "speed_error_mps_q25", "speed_error_mps_q75", "yaw_rate_error_radps_median",
                "yaw_rate_error_radps_q25", "yaw_rate_error_radps_q75", "cost_gap_p50_median",
                "cost_gap_p95_median", "stance_slip_p95_mps_median", "solve_time_ms_p50_median",
-               "solve_time_ms_p99_median", "projected_loihi_tick_ms")
+               "solve_time_ms_p99_median", "projected_loihi_tick_ms", "tts_ms_p50_median",
+               "ets_mj_p50_median", "edp_uJs_p50_median", "cost_basis")
 
 
 def _values(results: list[dict], key: str) -> np.ndarray:
@@ -89,6 +96,10 @@ def score_rows(cells: list[Cell], results: list[dict]) -> list[dict[str, Any]]:
             "solve_time_ms_p50_median": _median(ok, "solve_time_ms_p50"),
             "solve_time_ms_p99_median": _median(ok, "solve_time_ms_p99"),
             "projected_loihi_tick_ms": _median(res, "projected_loihi_tick_ms"),
+            "tts_ms_p50_median": _median(ok, "tts_ms_p50"),
+            "ets_mj_p50_median": _median(ok, "ets_mj_p50"),
+            "edp_uJs_p50_median": _median(ok, "edp_uJs_p50"),
+            "cost_basis": next((r["cost_basis"] for r in ok if r.get("cost_basis")), None),
         })
     return rows
 
@@ -149,6 +160,17 @@ def markdown(suite: Suite, rows: list[dict], curves: dict, figures: list[str],
             f"{_fmt(r['solve_time_ms_p50_median'], '{:.1f}')} / "
             f"{_fmt(r['solve_time_ms_p99_median'], '{:.1f}')} | "
             f"{_fmt(r['projected_loihi_tick_ms'], '{:.2f}')} |")
+    if any(r["cost_basis"] for r in rows):
+        lines += ["", "## Time, energy and energy-delay product per tick (p50, median over the "
+                  "successful seeds)", "",
+                  "The emulator's figures are a PROJECTION of Loihi 2 (neuro_solver/time_model.py, "
+                  "neuro_solver/energy_model.py); the CPU solvers' are the measured solve time "
+                  "x the CPU power named in the basis column.", "",
+                  "| scenario | solver | TTS ms | ETS mJ | EDP uJ s | basis |", "|---|---|---|---|---|---|"]
+        for r in rows:
+            lines.append(f"| {r['scenario']} | {r['solver']} | {_fmt(r['tts_ms_p50_median'], '{:.3g}')} | "
+                         f"{_fmt(r['ets_mj_p50_median'], '{:.3g}')} | "
+                         f"{_fmt(r['edp_uJs_p50_median'], '{:.3g}')} | {r['cost_basis'] or '-'} |")
     for fam, points in curves.items():
         lines += ["", f"## Success vs iterations ({fam}, pooled over scenarios)", "",
                   "| iterations | success | 95 % CI | median speed error m/s |", "|---|---|---|---|"]
@@ -252,7 +274,7 @@ def write_scorecard(suite: Suite, cells: list[Cell], results: list[dict], out: P
             "missing_cells": list(missing), "figures": [Path(p).name for p in paths],
             "provenance": prov}
     write_json_atomic(out / "scorecard.json", card)
-    with (out / "scorecard.csv").open("w", newline="") as f:
+    with atomic_path(out / "scorecard.csv") as tmp, tmp.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=ROW_COLUMNS)
         writer.writeheader()
         for row in rows:
@@ -261,5 +283,5 @@ def write_scorecard(suite: Suite, cells: list[Cell], results: list[dict], out: P
     if missing:
         text += (f"\n{len(missing)} cells of the suite are not in this scorecard (not run): "
                  + ", ".join(missing) + "\n")
-    (out / "scorecard.md").write_text(text)
+    write_text(out / "scorecard.md", text)
     return card

@@ -76,6 +76,13 @@ def test_smoke_suite_with_a_killed_and_a_failed_cell_then_resumed(tmp_path):
                              .read_text())["mean_speed_error_mps"] for s in (0, 1)]
         assert row["speed_error_mps_median"] == pytest.approx(float(np.median(errors)))
         assert row["success_rate"] == 1.0
+        # CPU cost columns: TTS is the walk's own solve time, ETS that time x one stated power
+        assert row["tts_ms_p50_median"] == pytest.approx(row["solve_time_ms_p50_median"], rel=1e-9)
+        assert row["ets_mj_p50_median"] > 0 and row["cost_basis"]
+    for cell in card["cells"]:
+        assert 0.5 < cell["cpu_power_w"] < 500
+        assert cell["ets_mj_p50"] == pytest.approx(cell["tts_ms_p50"] * cell["cpu_power_w"], rel=1e-9)
+        assert cell["edp_uJs_p50"] > 0
     for name in ("scorecard.csv", "scorecard.md", "success_heatmap.png", "tracking_boxplot.png",
                  "suite.json"):
         assert (tmp_path / name).is_file(), name
