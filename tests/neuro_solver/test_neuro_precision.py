@@ -78,6 +78,19 @@ def test_network_weights_are_the_exact_sums_of_the_synapse_layers(weights):
         exact = [sum(_exact(layers.mantissas[j][i], layers.exponents[j][i]) for j in range(k))
                  for i in range(block.nnz)]
         assert [_exact(v, unit) for v in block.data] == exact
+    if mode in ("row", "matrix"):
+        # a variable neuron sends one packet per (row group, layer) its synapses reach: counted
+        # by brute force over the stored pattern (per row: every row is a group; per matrix: one)
+        W = net.W_x.tocsr()
+        expected = np.zeros(n, dtype=np.int64)
+        for start, stop in ((0, n), (n, n + m_eq), (n + m_eq, n + m_eq + net.m_in)):
+            rows_of_column: dict[int, set] = {}
+            for r in range(start, stop):
+                for c in W.indices[W.indptr[r]:W.indptr[r + 1]]:
+                    rows_of_column.setdefault(int(c), set()).add(r)
+            for c, rows in rows_of_column.items():
+                expected[c] += k * (len(rows) if mode == "row" else 1)
+        assert np.array_equal(net.axons_variable, expected)
     size = solver.solve().extras["network_size"]
     assert size["synapses_per_weight"] == k
     assert size["synapses_A"] == k * qp.A.nnz
