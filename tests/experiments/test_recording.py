@@ -280,9 +280,10 @@ def test_real_sigint_in_another_process_leaves_a_verified_file(tmp_path):
     """Ctrl-C for real: SIGINT to a child logging in a loop inside `with RunRecorder(...)`."""
     path = tmp_path / "sigint.rrd"
     script = textwrap.dedent(f"""
-        import math, sys, time
+        import faulthandler, math, signal, sys, time
         from pathlib import Path
         import mujoco
+        faulthandler.register(signal.SIGUSR1, all_threads=True)  # the test asks for stacks on a hang
         from experiments.recording.writer import RunRecorder
         from robots.loader import load_robot
         robot = load_robot()
@@ -305,7 +306,14 @@ def test_real_sigint_in_another_process_leaves_a_verified_file(tmp_path):
         assert proc.stdout.readline().strip() == "ready", proc.stderr.read()
         time.sleep(0.1)
         proc.send_signal(signal.SIGINT)
-        _, stderr = proc.communicate(timeout=30)
+        try:
+            _, stderr = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:  # seen once in ~75 runs: show where the child is stuck
+            proc.send_signal(signal.SIGUSR1)
+            time.sleep(1.0)
+            proc.kill()
+            _, stderr = proc.communicate()
+            pytest.fail(f"the child did not finish within 30 s of SIGINT; its threads:\n{stderr[-6000:]}")
     finally:
         if proc.poll() is None:
             proc.kill()
