@@ -100,3 +100,13 @@ def write_text(path: str | Path, text: str) -> Path:
 def write_json(path: str | Path, obj: Any, indent: int | None = 2) -> Path:
     """Write JSON atomically (see `atomic_path`)."""
     return write_text(path, json.dumps(obj, indent=indent))
+
+
+def save_figure(fig: Any, path: str | Path, **savefig_kwargs: Any) -> Path:
+    """Save a matplotlib figure atomically (see `atomic_path`; the temporary name keeps the
+    suffix, so the format follows `path`)."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, **savefig_kwargs)
+    return path
+

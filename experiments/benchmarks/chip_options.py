@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from experiments.outputs import save_figure
+
 # label -> NeuroSettings overrides on the closed-loop defaults (fixed precision)
 PRECISION_VARIANTS: dict[str, dict[str, Any]] = {
     "fixed-published": {},
@@ -262,6 +264,6 @@ def plot_sigma_delta(result: dict[str, Any], path: Path) -> Path:
     fig.suptitle(f"Sigma-delta coding (extension), {result['formulation']} QPs, "
                  f"{result['iterations']} iterations per tick; labels: threshold [LSB]")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return path

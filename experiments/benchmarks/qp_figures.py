@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from experiments.outputs import save_figure
+
 PRECISIONS = ("fixed", "float")
 TIME_SERIES = {  # label -> (path into a case row, how it is timed)
     "OSQP cold (setup + solve)": ("osqp", "cold"),
@@ -114,7 +116,7 @@ def make_figures(results: dict[str, Any], out_dir: Path) -> list[Path]:
         axes[1].legend(fontsize=7)
         fig.tight_layout()
         paths.append(out_dir / fname)
-        fig.savefig(paths[-1], dpi=110)
+        save_figure(fig, paths[-1], dpi=110)
         plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -132,7 +134,7 @@ def make_figures(results: dict[str, Any], out_dir: Path) -> list[Path]:
     ax.legend(fontsize=8)
     fig.tight_layout()
     paths.append(out_dir / "fig_c_iterations_to_8pct.png")
-    fig.savefig(paths[-1], dpi=110)
+    save_figure(fig, paths[-1], dpi=110)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -148,7 +150,7 @@ def make_figures(results: dict[str, Any], out_dir: Path) -> list[Path]:
     ax.legend(fontsize=7)
     fig.tight_layout()
     paths.append(out_dir / "fig_d_time_to_solution.png")
-    fig.savefig(paths[-1], dpi=110)
+    save_figure(fig, paths[-1], dpi=110)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -168,7 +170,7 @@ def make_figures(results: dict[str, Any], out_dir: Path) -> list[Path]:
     ax.legend(fontsize=8)
     fig.tight_layout()
     paths.append(out_dir / "fig_e_network.png")
-    fig.savefig(paths[-1], dpi=110)
+    save_figure(fig, paths[-1], dpi=110)
     plt.close(fig)
     return paths
 

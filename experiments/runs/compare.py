@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from experiments.benchmarks.energy_columns import cost_columns
+from experiments.outputs import save_figure
 from experiments.runs.walk import WalkConfig, run_walk
 
 SOLVER_SPECS = ("osqp", "neuro", "neuro-fixed", "neuro-float", "pipg", "clarabel")
@@ -225,7 +226,7 @@ def plot_comparison(series: dict[str, dict], out: Path) -> list[Path]:
     fig.suptitle("closed-loop comparison (dashed: fall)")
     fig.tight_layout()
     path = out / "comparison.png"
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return [path]
 
@@ -269,7 +270,7 @@ def plot_sweep(rows: list[dict], out: Path) -> Path:
         ax.legend()
     fig.tight_layout()
     path = out / "iteration_sweep.png"
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return path
 

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from experiments.outputs import atomic_path, write_text
+from experiments.outputs import atomic_path, save_figure, write_text
 from experiments.suites.cell import SUCCESS, write_json_atomic
 from experiments.suites.suite import Cell, Suite, wilson_interval
 
@@ -210,7 +210,7 @@ def plot_figures(rows: list[dict], cells: list[Cell], results: list[dict], curve
     ax.set_title("success over seeds")
     fig.tight_layout()
     path = out / "success_heatmap.png"
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     paths.append(str(path))
 
@@ -228,7 +228,7 @@ def plot_figures(rows: list[dict], cells: list[Cell], results: list[dict], curve
     ax.grid(True, axis="y", alpha=0.3)
     fig.tight_layout()
     path = out / "tracking_boxplot.png"
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     paths.append(str(path))
 
@@ -252,7 +252,7 @@ def plot_figures(rows: list[dict], cells: list[Cell], results: list[dict], curve
         ax_e.set_ylabel("median speed error [m/s]")
         fig.tight_layout()
         path = out / "success_vs_iterations.png"
-        fig.savefig(path, dpi=110)
+        save_figure(fig, path, dpi=110)
         plt.close(fig)
         paths.append(str(path))
     return paths
