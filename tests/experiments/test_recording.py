@@ -284,6 +284,9 @@ def test_real_sigint_in_another_process_leaves_a_verified_file(tmp_path):
         from pathlib import Path
         import mujoco
         faulthandler.register(signal.SIGUSR1, all_threads=True)  # the test asks for stacks on a hang
+        # what an interactive Ctrl-C meets: a shell starts background jobs (a CI step, `make test &`)
+        # with SIGINT ignored, and Python then keeps it ignored
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         from experiments.recording.writer import RunRecorder
         from robots.loader import load_robot
         robot = load_robot()
@@ -308,7 +311,7 @@ def test_real_sigint_in_another_process_leaves_a_verified_file(tmp_path):
         proc.send_signal(signal.SIGINT)
         try:
             _, stderr = proc.communicate(timeout=30)
-        except subprocess.TimeoutExpired:  # seen once in ~75 runs: show where the child is stuck
+        except subprocess.TimeoutExpired:  # show where the child is stuck
             proc.send_signal(signal.SIGUSR1)
             time.sleep(1.0)
             proc.kill()
