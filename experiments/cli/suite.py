@@ -16,10 +16,8 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from experiments.suites.suite import builtin_suite_names
-
     parser.add_argument("suite", help="a suite file (SUITE.toml) or a built-in suite name "
-                                      f"({', '.join(builtin_suite_names())})")
+                                      "(`quadmpc scenarios list` lists them)")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--workers", type=int, default=None,
                         help="local cluster: worker processes (default: one per core); with "
