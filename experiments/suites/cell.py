@@ -15,6 +15,7 @@ the engine adds `worker died` and `failed` for a task that did not return.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -25,6 +26,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from experiments.benchmarks.cpu_energy import DEFAULT_CPU_POWER, CpuPower
 from experiments.benchmarks.energy_columns import CostModels, TickCostHook, cost_columns
 from experiments.outputs import write_json
 
@@ -201,7 +203,10 @@ def run_cell_here(folder: Path) -> int:
                          solver_settings=solver.solver_settings(), formulation=solver.formulation,
                          output_dir=folder, record=cell["record"], reference="none",
                          duration_s=cell["duration_s"], name=cell["label"])
-    costs = TickCostHook(CostModels.default())
+    models = CostModels.default(cpu_power=DEFAULT_CPU_POWER)  # no measurement in the cell
+    if cell.get("cpu_power"):  # the engine's measured or assumed power, one for the suite
+        models = dataclasses.replace(models, cpu_power=CpuPower(**cell["cpu_power"]))
+    costs = TickCostHook(models)
     hooks: tuple = (costs,)
     if cell["reference"] != "none":
         from experiments.runs.shadow import ShadowReferenceHook

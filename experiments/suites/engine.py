@@ -22,6 +22,7 @@ re-run (cells whose status is not `success` or `fell` are re-run with `retry_fai
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -164,6 +165,12 @@ def run_suite(suite: Suite, out_dir: Path, *, workers: int | None = None,
         bar = tqdm(total=len(cells), initial=len(skipped), desc=f"suite {suite.name}", unit="cell")
     n_workers = 0
     if todo:
+        # one CPU power for every cell's energy column, measured (RAPL) or assumed once here:
+        # measured inside the cells it would cost each a busy window and read the other workers'
+        # load with it
+        from experiments.benchmarks.cpu_energy import measured_or_assumed_power
+
+        cpu_power = dataclasses.asdict(measured_or_assumed_power())
         cluster = _Cluster(address, workers)
         n_workers = cluster.workers
         try:
@@ -175,7 +182,8 @@ def run_suite(suite: Suite, out_dir: Path, *, workers: int | None = None,
             def submit_next() -> None:
                 cell = queue.pop(0)
                 fut = cluster.client.submit(
-                    cell_fn, cell.as_dict(), str(out_dir / cell.relative_dir), record, pure=False,
+                    cell_fn, {**cell.as_dict(), "cpu_power": cpu_power},
+                    str(out_dir / cell.relative_dir), record, pure=False,
                     key=f"cell-{index[cell.label]}-{cell.config_hash[:12]}-{os.getpid()}")
                 futures[fut] = cell
                 pending.add(fut)
