@@ -9,13 +9,13 @@ reference it must match bit for bit. The cost is a one-off JIT compilation (cach
 One call runs iterations [j0, j1) of `engine._Engine`'s protocol (docs/loihi2-fixed-point.md,
 sections 2 and 4) with no Python in between:
 
-    rows i < n:        acc_i = bias_i + sum_j W_x[i, j] x_j            (Q x, stored for t = 2j+2)
-    rows r = n + c:    e = bias_r + sum_j W_x[r, j] x_j; omega; w; gamma (one pass per row, then
-                       gamma_c scattered into acc along A' column c when gamma_c != 0)
+    rows i < n:        acc_i = bias_i + sum_j W_x[i, j] x_j            (Q x, kept for t = 2j+2)
+    rows r = n + c:    e = bias_r + sum_j W_x[r, j] x_j; omega; w; gamma; then at once
+                       acc_j += W_dual[j, c] gamma_c along the same entries (the A' product)
     variables:         x_i -= alpha (floor (acc_i)); clip; count the message
 
-The sums run in the same order as scipy's csr_matvec (row, ascending column) and csc_matvec
-(column, ascending row), so the float twin is bit-identical too, not only the integer path.
+The float twin adds in the same order as scipy's csr_matvec (row, ascending column) and
+csc_matvec (column by column), so it is bit-identical too, not only the integer path.
 
 Counters (messages per population, synaptic operations, 24-bit out-of-range values, the first
 iteration whose alpha mantissa underflowed) are accumulated in the same loop, in int64.
@@ -57,25 +57,61 @@ def _count_out_of_range(x, w, gamma, lo_state, hi_state):
     return bad
 
 
+@_njit
+def _tally_duals(m_eq, m, sent_g, w, gamma, fan_g, axons_g, top, bottom):
+    """One iteration's constraint-neuron counters from its sent flags, and the running state
+    extremes: a separate, branch-free pass (it vectorises; inside the row loop these sums cost
+    about a sixth of an iteration at N = 100)."""
+    sent_eq = 0
+    sent_in = 0
+    ops = 0
+    packets = 0
+    for c in range(m_eq):
+        sent_eq += sent_g[c]
+    for c in range(m_eq, m):
+        sent_in += sent_g[c]
+    for c in range(m):
+        ops += fan_g[c] * sent_g[c]
+        packets += axons_g[c] * sent_g[c]
+    for c in range(m):
+        top = max(top, max(w[c], gamma[c]))
+        bottom = min(bottom, min(w[c], gamma[c]))
+    return sent_eq, sent_in, ops, packets, top, bottom
+
+
 # The loops are written out in full: numba compiles a call to another jitted function with array
 # arguments as a real call (the struct of every array is passed), which measured 5-10x slower
 # per row than the inline loop here. Data-dependent branches are replaced by selects and 0/1
 # sums where the outcome changes from row to row (which duals are zero, which bounds bind).
+#
+# Per iteration (docs/throughput.md, "the kernel since"): the constraint rows' A x gathers; the
+# constraint neurons' updates as branch-free passes over contiguous arrays (they vectorise);
+# the A' gamma products as a scatter along the same CSR entries, row by row, skipped for a zero
+# dual (an inactive inequality costs no A' products, as on the chip, and W_dual is never walked
+# by columns); the variable updates and the counters as passes of their own. The gathers and
+# scatters carry a bounds guard on the source index (`col >= n` ends the row; never true for a
+# pattern built by `KernelPattern.of`): it also keeps LLVM from vectorising these 1-10-entry
+# rows with gathers, which measured slower than the scalar loop on this machine's AVX-512 core.
 
 @_njit
-def fixed_iterations(j0, j1, n, m_eq, m,
-                     wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx, wd_dat, bias, acc,
+def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_dat, bias, acc,
                      x, w, gamma, lb, ub, has_bounds, q_diagonal,
                      row_shift, c_shift, alpha_m, alpha_shift, halvings,
                      beta_m, beta_shift, doublings, first_products,
-                     count, fan_x, fan_g, axons_x, axons_g, tally, flags,
-                     sigma_delta, threshold0, halving_iterations, x_sent, gamma_sent):
+                     count, fan_x, fan_g, axons_x, axons_g, tally, flags, sent_g,
+                     acc_g, sigma_delta, threshold0, halving_iterations, x_sent, gamma_sent):
     """Iterations [j0, j1) of the integer engine, in place on x, w, gamma (int64).
+
+    wx_*: CSR of W_x = [Q; A; G]; wd_dat: the A' and G' weights (W_dual) in the order of W_x's
+    A and G entries, so constraint row c scatters gamma_c along the entries it gathered x from.
+    Integer sums are exact in any order, so the scatter gives what scipy's csc_matvec gives.
 
     tally[:, j] holds iteration j's messages (variable, equality, inequality neurons), synaptic
     operations and routed packets (one per connection process a message enters). flags[0]
     accumulates out-of-range state values; flags[1] holds the first iteration with a zero alpha
     mantissa (-1 until then); flags[2] accumulates the messages plain coding would have sent.
+    sent_g and acc_g (int64, m) are scratch: the constraint neurons' sent flags and dendritic
+    sums of the current iteration.
 
     Sigma-delta coding (extension): with `sigma_delta`, the receivers integrate deltas, so what
     they hold of a sender is its state at its last message (x_sent, gamma_sent; the products use
@@ -91,17 +127,26 @@ def fixed_iterations(j0, j1, n, m_eq, m,
         if halving_iterations > 0:
             threshold = threshold0 >> min(j // halving_iterations, 62)
         plain = 0
-        # t = 2j+1, variable neurons: acc = P + Q x (kept for t = 2j+2; with a diagonal Q it
-        # is formed in the variable pass below, from the same old x_i, in the same order)
-        if not q_diagonal:
+        # t = 2j+1, variable neurons: acc = P + Q x_j (A' gamma_j is added by the scatter below)
+        if q_diagonal:
+            if products:
+                for i in range(n):
+                    acc[i] = bias[i] + wx_dat[i] * x_sent[i]
+            else:
+                for i in range(n):
+                    acc[i] = bias[i]
+        else:
             for i in range(n):
                 s = bias[i]
                 if products:
                     for jj in range(wx_ptr[i], wx_ptr[i + 1]):
-                        s += wx_dat[jj] * x_sent[wx_idx[jj]]
+                        col = wx_idx[jj]
+                        if col >= n:
+                            break
+                        s += wx_dat[jj] * x_sent[col]
                 acc[i] = s
         # t = 2j+1, constraint neurons: e = A x - K, omega, w, gamma; gamma then arrives at
-        # t = 2j+2 on the variable accumulators along column c of A'
+        # t = 2j+2 on the variable accumulators along column c of A' (scattered at once)
         b = beta_m << doublings[j]
         sent_eq = 0
         sent_in = 0
@@ -109,64 +154,79 @@ def fixed_iterations(j0, j1, n, m_eq, m,
         packets = 0
         top = lo_state
         bottom = hi_state
+        offset = wx_ptr[n]
         for c in range(m):
             r = n + c
             s = bias[r]
             if products:
                 for jj in range(wx_ptr[r], wx_ptr[r + 1]):
-                    s += wx_dat[jj] * x_sent[wx_idx[jj]]
-            om = ((s >> row_shift) * b) >> beta_shift
+                    col = wx_idx[jj]
+                    if col >= n:
+                        break
+                    s += wx_dat[jj] * x_sent[col]
+            acc_g[c] = s
+        for c in range(m_eq):
+            om = ((acc_g[c] >> row_shift) * b) >> beta_shift
             wc = w[c] + om
-            inequality = c >= m_eq
-            if inequality:  # extension: ReLU (the branch flips once, at c = m_eq)
-                wc = max(wc, 0)
-            g = wc + om
-            if inequality:
-                g = max(g, 0)
             w[c] = wc
-            gamma[c] = g
-            if sigma_delta:
+            gamma[c] = wc + om
+        for c in range(m_eq, m):
+            om = ((acc_g[c] >> row_shift) * b) >> beta_shift
+            wc = max(w[c] + om, 0)
+            w[c] = wc
+            gamma[c] = max(wc + om, 0)
+        if sigma_delta:
+            for c in range(m):
+                g = gamma[c]
                 plain += 1 if g != 0 else 0
                 sent = 1 if abs(g - gamma_sent[c]) > threshold else 0
                 gamma_sent[c] = g if sent else gamma_sent[c]
-            else:
-                sent = 1 if g != 0 else 0
-            sent_in += sent if inequality else 0
-            sent_eq += 0 if inequality else sent
-            ops += fan_g[c] * sent
-            packets += axons_g[c] * sent
-            top = max(top, wc, g)
-            bottom = min(bottom, wc, g)
+                sent_g[c] = sent
+        else:
+            for c in range(m):
+                sent_g[c] = 1 if gamma[c] != 0 else 0
+        for c in range(m):
+            held = gamma_sent[c]
+            if held != 0:
+                r = n + c
+                for jj in range(wx_ptr[r], wx_ptr[r + 1]):
+                    col = wx_idx[jj]
+                    if col >= n:
+                        break
+                    acc[col] += wd_dat[jj - offset] * held
+        if count:
+            sent_eq, sent_in, ops, packets, top, bottom = _tally_duals(
+                m_eq, m, sent_g, w, gamma, fan_g, axons_g, top, bottom)
         # t = 2j+2, variable neurons: x -= alpha floor(acc); clip (extension); send x
         a = alpha_m >> halvings[j]
         if a == 0 and flags[1] < 0:
             flags[1] = j
         sent_x = 0
-        for i in range(n):
-            if q_diagonal:
-                s = bias[i]
-                if products:
-                    s += wx_dat[i] * x_sent[i]
-            else:
-                s = acc[i]
-            for jj in range(wd_ptr[i], wd_ptr[i + 1]):
-                s += wd_dat[jj] * gamma_sent[wd_idx[jj]]
-            xi = x[i] - (((s >> c_shift) * a) >> alpha_shift)
-            if has_bounds:
-                xi = max(min(xi, ub[i]), lb[i])
-            if sigma_delta:
+        if has_bounds:
+            for i in range(n):
+                x[i] = max(min(x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift), ub[i]), lb[i])
+        else:
+            for i in range(n):
+                x[i] = x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift)
+        if sigma_delta:
+            for i in range(n):
+                xi = x[i]
                 plain += 1 if xi != 0 else 0
                 sent = 1 if abs(xi - x_sent[i]) > threshold else 0
                 x_sent[i] = xi if sent else x_sent[i]
-            else:
-                sent = 1 if xi != 0 else 0
-            x[i] = xi
-            sent_x += sent
-            ops += fan_x[i] * sent
-            packets += axons_x[i] * sent
-            top = max(top, xi)
-            bottom = min(bottom, xi)
+                sent_x += sent
+                ops += fan_x[i] * sent
+                packets += axons_x[i] * sent
+        elif count:
+            for i in range(n):
+                sent = 1 if x[i] != 0 else 0
+                sent_x += sent
+                ops += fan_x[i] * sent
+                packets += axons_x[i] * sent
         if count:
+            for i in range(n):
+                top = max(top, x[i])
+                bottom = min(bottom, x[i])
             tally[0, j] = sent_x
             tally[1, j] = sent_eq
             tally[2, j] = sent_in
@@ -178,22 +238,37 @@ def fixed_iterations(j0, j1, n, m_eq, m,
 
 
 @_njit
-def float_iterations(j0, j1, n, m_eq, m,
-                     wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx, wd_dat, bias, acc,
+def float_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_dat, bias, acc,
                      x, w, gamma, lb, ub, has_bounds, q_diagonal, alphas, betas,
-                     first_products, count, fan_x, fan_g, axons_x, axons_g, tally, flags):
+                     first_products, count, fan_x, fan_g, axons_x, axons_g, tally, flags,
+                     sent_g):
     """Iterations [j0, j1) of the float twin (float64 states, per-iteration alpha_j, beta_j).
-    The ReLU and the clip keep a NaN as np.maximum/np.minimum do."""
+
+    The gather and scatter of `fixed_iterations`, fused row by row, in scipy's order of additions (each variable
+    accumulator receives bias, Q x along its row, then the A' gamma terms by ascending c, as
+    csr_matvec then csc_matvec add them), so it stays bit-identical to the scipy path; unlike
+    the integer kernel it scatters zero duals too (adding a zero product can change the sign of
+    a zero accumulator). The ReLU and the clip keep a NaN as np.maximum/np.minimum do."""
     hi_state = float(STATE_MAX)
     lo_state = float(STATE_MIN)
     for j in range(j0, j1):
         products = j > 0 or first_products
-        if not q_diagonal:
+        if q_diagonal:
+            if products:
+                for i in range(n):
+                    acc[i] = bias[i] + wx_dat[i] * x[i]
+            else:
+                for i in range(n):
+                    acc[i] = bias[i]
+        else:
             for i in range(n):
                 s = bias[i]
                 if products:
                     for jj in range(wx_ptr[i], wx_ptr[i + 1]):
-                        s += wx_dat[jj] * x[wx_idx[jj]]
+                        col = wx_idx[jj]
+                        if col >= n:
+                            break
+                        s += wx_dat[jj] * x[col]
                 acc[i] = s
         b = betas[j]
         sent_eq = 0
@@ -202,12 +277,18 @@ def float_iterations(j0, j1, n, m_eq, m,
         packets = 0
         top = lo_state
         bottom = hi_state
+        offset = wx_ptr[n]
         for c in range(m):
             r = n + c
+            p0 = wx_ptr[r]
+            p1 = wx_ptr[r + 1]
             s = bias[r]
             if products:
-                for jj in range(wx_ptr[r], wx_ptr[r + 1]):
-                    s += wx_dat[jj] * x[wx_idx[jj]]
+                for jj in range(p0, p1):
+                    col = wx_idx[jj]
+                    if col >= n:
+                        break
+                    s += wx_dat[jj] * x[col]
             om = s * b
             wc = w[c] + om
             inequality = c >= m_eq
@@ -218,25 +299,19 @@ def float_iterations(j0, j1, n, m_eq, m,
                 g = 0.0 if g < 0.0 else g
             w[c] = wc
             gamma[c] = g
-            sent = 1 if g != 0 else 0
-            sent_in += sent if inequality else 0
-            sent_eq += 0 if inequality else sent
-            ops += fan_g[c] * sent
-            packets += axons_g[c] * sent
-            top = max(top, wc, g)
-            bottom = min(bottom, wc, g)
+            for jj in range(p0, p1):
+                col = wx_idx[jj]
+                if col >= n:
+                    break
+                acc[col] += wd_dat[jj - offset] * g
+            sent_g[c] = 1 if g != 0 else 0
+        if count:
+            sent_eq, sent_in, ops, packets, top, bottom = _tally_duals(
+                m_eq, m, sent_g, w, gamma, fan_g, axons_g, top, bottom)
         a = alphas[j]
         sent_x = 0
         for i in range(n):
-            if q_diagonal:
-                s = bias[i]
-                if products:
-                    s += wx_dat[i] * x[i]
-            else:
-                s = acc[i]
-            for jj in range(wd_ptr[i], wd_ptr[i + 1]):
-                s += wd_dat[jj] * gamma[wd_idx[jj]]
-            xi = x[i] - s * a
+            xi = x[i] - acc[i] * a
             if has_bounds:
                 xi = ub[i] if xi > ub[i] else xi
                 xi = lb[i] if xi < lb[i] else xi
@@ -263,21 +338,19 @@ class KernelPattern:
 
     Attributes:
         wx_ptr, wx_idx: CSR of W_x = [Q; A; G] (rows: receivers at t = 2j+1).
-        wd_ptr, wd_idx: CSR of W_dual = [A; G]' (rows: the variable neurons at t = 2j+2), so the
-            A' gamma product is a gather fused into the variable update; entries of a row in
-            ascending column order, the order scipy's csc_matvec adds them in.
-        wd_order: W_dual.data[wd_order] is the data of that CSR (the values change per QP).
+        wd_order: W_dual.data[wd_order] lists the A' and G' weights in the order of W_x's A
+            and G entries (the scatter's order); None when it is that order already (the
+            networks of `Network.empty_for` build W_dual from the same arrays), so no copy is
+            made per solve.
         q_diagonal: every row of Q holds exactly its diagonal entry (the MPC cost), so Q x is
-            formed inside the variable pass.
+            one pass over the diagonal.
         fan_x, fan_g: the senders' fan-outs (int64).
         axons_x, axons_g: the connection processes each sender feeds (int64).
     """
 
     wx_ptr: np.ndarray
     wx_idx: np.ndarray
-    wd_ptr: np.ndarray
-    wd_idx: np.ndarray
-    wd_order: np.ndarray
+    wd_order: np.ndarray | None
     q_diagonal: bool
     fan_x: np.ndarray
     fan_g: np.ndarray
@@ -288,20 +361,48 @@ class KernelPattern:
     def of(cls, W_x: sp.csr_matrix, W_dual: sp.csc_matrix, fanout_variable: np.ndarray,
            fanout_dual: np.ndarray, axons_variable: np.ndarray,
            axons_dual: np.ndarray) -> KernelPattern:
-        positions = sp.csc_matrix((np.arange(W_dual.nnz, dtype=np.int64), W_dual.indices,
-                                   W_dual.indptr), shape=W_dual.shape).tocsr()
-        positions.sort_indices()
         n = W_x.shape[1]
         q_diagonal = bool(np.array_equal(W_x.indptr[: n + 1], np.arange(n + 1))
                           and np.array_equal(W_x.indices[:n], np.arange(n)))
         return cls(wx_ptr=unsigned_indices(W_x.indptr), wx_idx=unsigned_indices(W_x.indices),
-                   wd_ptr=unsigned_indices(positions.indptr),
-                   wd_idx=unsigned_indices(positions.indices),
-                   wd_order=np.asarray(positions.data, dtype=np.int64), q_diagonal=q_diagonal,
+                   wd_order=dual_order(W_x, W_dual), q_diagonal=q_diagonal,
                    fan_x=np.rint(fanout_variable).astype(np.int64),
                    fan_g=np.rint(fanout_dual).astype(np.int64),
                    axons_x=np.asarray(axons_variable, dtype=np.int64),
                    axons_g=np.asarray(axons_dual, dtype=np.int64))
+
+    def dual_weights(self, W_dual: sp.csc_matrix) -> np.ndarray:
+        """W_dual's values in the scatter's order (the values change per QP, the order not)."""
+        return W_dual.data if self.wd_order is None else W_dual.data[self.wd_order]
+
+
+def dual_order(W_x: sp.csr_matrix, W_dual: sp.csc_matrix) -> np.ndarray | None:
+    """Positions in W_dual.data of the entries of W_x's constraint rows, in W_x's order (None:
+    the identity). W_dual is [A; G]', so its column c is W_x's row n + c.
+
+    Raises:
+        ValueError: the two matrices do not hold the same constraint pattern.
+    """
+    n = W_x.shape[1]
+    first = int(W_x.indptr[n])
+    rows_ptr = W_x.indptr[n:] - first
+    rows_idx = W_x.indices[first:]
+    if (np.array_equal(rows_ptr, W_dual.indptr) and np.array_equal(rows_idx, W_dual.indices)):
+        return None
+    m = W_dual.shape[1]
+    if W_dual.shape[0] != n or rows_ptr.size != m + 1 or rows_idx.size != W_dual.nnz:
+        raise ValueError(f"W_dual {W_dual.shape} with {W_dual.nnz} entries is not the transpose "
+                         f"of W_x's constraint rows ({m} rows, {rows_idx.size} entries)")
+    row_of_x = np.repeat(np.arange(m), np.diff(rows_ptr))
+    col_of_d = np.repeat(np.arange(m), np.diff(W_dual.indptr))
+    order_x = np.lexsort((rows_idx, row_of_x))
+    order_d = np.lexsort((W_dual.indices, col_of_d))
+    if not (np.array_equal(row_of_x[order_x], col_of_d[order_d])
+            and np.array_equal(rows_idx[order_x], W_dual.indices[order_d])):
+        raise ValueError("W_dual is not the transpose of W_x's constraint rows")
+    positions = np.empty(rows_idx.size, dtype=np.int64)
+    positions[order_x] = order_d
+    return positions
 
 
 def unsigned_indices(indices: np.ndarray) -> np.ndarray:

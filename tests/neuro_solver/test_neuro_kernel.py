@@ -82,3 +82,30 @@ def test_compiled_equals_scipy_with_two_synapse_row_exponent_weights():
                        weight_exponents="row", weight_synapses=2)
     assert a.counters["total_packets"] > a.counters["total_messages"]
     _assert_identical(a, b)
+
+
+def test_dual_order_reads_the_transpose_of_any_stored_entry_order():
+    import scipy.sparse as sp
+
+    from neuro_solver.kernel import dual_order
+
+    rng = np.random.default_rng(3)
+    n, m = 7, 5
+    dense = np.where(rng.random((m, n)) < 0.4, rng.integers(1, 9, (m, n)), 0)
+    W_x = sp.csr_matrix(np.vstack([np.eye(n, dtype=np.int64), dense]))
+    W_dual = sp.csc_matrix(2 * dense.T)  # other values than W_x's, as the fixed path has
+    assert dual_order(W_x, W_dual) is None  # canonical: the same arrays
+    shuffled = W_dual.copy()
+    for c in range(m):  # scramble the entry order inside every column
+        lo, hi = shuffled.indptr[c], shuffled.indptr[c + 1]
+        perm = lo + rng.permutation(hi - lo)
+        shuffled.indices[lo:hi] = shuffled.indices[perm]
+        shuffled.data[lo:hi] = shuffled.data[perm]
+    order = dual_order(W_x, shuffled)
+    first = W_x.indptr[n]
+    rows = np.repeat(np.arange(m), np.diff(W_x.indptr[n:]))
+    cols = W_x.indices[first:]
+    np.testing.assert_array_equal(shuffled.data[order], 2 * dense[rows, cols])
+    with pytest.raises(ValueError, match="transpose"):
+        dual_order(W_x, sp.csc_matrix(np.ones((n, m), dtype=np.int64)))
+
