@@ -48,7 +48,7 @@ from neuro_solver.termination import SOLVED_TOLERANCE, certifies_infeasibility, 
 from neuro_solver.textbook import run_textbook_pipg, step_size_sequences
 from qp.problem import QP
 from qp.protocol import SolverCapabilities
-from qp.residuals import dual_residual, relative_dual_residual
+from qp.residuals import dual_residuals, stationarity, stationarity_terms
 from qp.result import SolverResult, SolveStatus, failed_result
 
 # A fixed-point state beyond this is meaningless (int64 arithmetic about to wrap).
@@ -71,8 +71,13 @@ def extensions_used(qp: QP) -> list[str]:
 def bound_duals(qp: QP, x: np.ndarray, y_eq: np.ndarray, y_ineq: np.ndarray,
                 at_lower: np.ndarray, at_upper: np.ndarray) -> np.ndarray:
     """Bound multipliers that absorb the stationarity residual where a bound is active."""
-    r = qp.P @ x + qp.q + qp.A.T @ y_eq + qp.G.T @ y_ineq
-    y = np.zeros(qp.n_variables)
+    return bound_duals_from(stationarity(stationarity_terms(qp, x, y_eq, y_ineq)), at_lower,
+                            at_upper)
+
+
+def bound_duals_from(r: np.ndarray, at_lower: np.ndarray, at_upper: np.ndarray) -> np.ndarray:
+    """`bound_duals` from the stationarity residual r = P x + q + A'y_eq + G'y_ineq."""
+    y = np.zeros(r.shape[0])
     lower = at_lower & (r > 0)
     upper = at_upper & (r < 0)
     y[lower] = -r[lower]
@@ -222,11 +227,12 @@ class _PipgWorkspace:
                 dual_residual=float("nan"), objective=float("nan"), counters=counters or {},
                 extras=extras)
         self._previous = (x.copy(), y_eq.copy(), y_ineq.copy())
-        y_bound = bound_duals(qp, x, y_eq, y_ineq, at_lower, at_upper)
-        Ax = pre.A_matrix() @ np.asarray(x_internal, dtype=float)
+        terms = stationarity_terms(qp, x, y_eq, y_ineq)  # each product once per solve
+        y_bound = bound_duals_from(stationarity(terms), at_lower, at_upper)
+        Ax = pre.A_pattern.matvec(pre.A, x_internal)
         extras["constraint_violation_pre"] = float(np.linalg.norm(Ax - pre.k))
-        rel_primal = qp.relative_primal_residual(x)
-        rel_dual = relative_dual_residual(qp, x, y_eq, y_ineq, y_bound)
+        primal, rel_primal = qp.primal_residuals(x)
+        dual, rel_dual = dual_residuals(terms, y_bound)
         infeasible, radius = certifies_infeasibility(pre, dual_growth, x_internal)
         extras.update({"relative_primal_residual": rel_primal, "relative_dual_residual": rel_dual,
                        "tolerance": SOLVED_TOLERANCE, "infeasibility_radius": radius})
@@ -240,8 +246,7 @@ class _PipgWorkspace:
             status = SolveStatus.MAX_ITERATIONS
         return SolverResult(
             x=x, status=status, iterations=iterations, solve_time_s=wall_s,
-            primal_residual=qp.primal_residual(x),
-            dual_residual=dual_residual(qp, x, y_eq, y_ineq, y_bound),
+            primal_residual=primal, dual_residual=dual,
             objective=qp.objective(x), y_eq=y_eq, y_ineq=y_ineq, counters=counters or {},
             extras=extras)
 

@@ -164,18 +164,19 @@ class Network:
                           np.zeros(m_in, dtype=np.int64))
         processes = 0
         axons_var = np.zeros(n, dtype=np.int64)
-        for pattern, group in zip((Qp, Ap, Gp), row_groups):
+        for i, (pattern, group) in enumerate(zip((Qp, Ap, Gp), row_groups)):
             if pattern.nnz:
                 # one process per (group, layer) with synapses; a column feeds each group it
-                # has entries in
-                pairs = np.unique(np.stack([pattern.indices.astype(np.int64),
-                                            group[pattern.rows]]), axis=1)
-                axons_var += k * np.bincount(pairs[0], minlength=n)
-                processes += k * int(np.unique(group[pattern.rows]).size)
+                # has entries in: count the distinct (column, group) pairs, keyed as one integer
+                entry_group = np.asarray(group, dtype=np.int64)[pattern.rows]
+                low = int(entry_group.min())
+                span = int(entry_group.max()) - low + 1
+                pairs = np.unique(pattern.indices.astype(np.int64) * span + (entry_group - low))
+                axons_var += k * np.bincount(pairs // span, minlength=n)
+                # the A and G rows' groups also hold their A' / G' synapses: a second process
+                processes += k * (1 + (i > 0)) * int(np.unique(entry_group).size)
         # a constraint neuron's A' synapses form its own group's process (one per layer)
         axons_dual = k * (np.concatenate([np.diff(Ap.indptr), np.diff(Gp.indptr)]) > 0)
-        processes += k * sum(int(np.unique(g[p.rows]).size) for p, g in
-                             zip((Ap, Gp), row_groups[1:]) if p.nnz)
         size = NetworkSize(n, m_eq, m_in, k * Qp.nnz, k * Ap.nnz, k * Ap.nnz, k * Gp.nnz,
                            k * Gp.nnz, synapses_per_weight=k, connection_processes=processes)
         zeros = np.zeros(0, dtype=dtype)

@@ -49,6 +49,11 @@ import scipy.sparse as sp
 from neuro_solver.exceptions import PreconditioningError, SparsityPatternError
 from qp.problem import QP
 
+try:  # scipy's compiled products on bare CSR arrays: no matrix object (and its checks) per call
+    from scipy.sparse import _sparsetools
+except ImportError:  # pragma: no cover - private module; the public operators then
+    _sparsetools = None
+
 
 @dataclass(frozen=True)
 class CsrPattern:
@@ -90,6 +95,26 @@ class CsrPattern:
 
     def matrix(self, data: np.ndarray) -> sp.csr_matrix:
         return sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape)
+
+    def matvec(self, data: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """M x for M = (this pattern, data), float64."""
+        x = np.ascontiguousarray(x, dtype=float)
+        if _sparsetools is None:  # pragma: no cover
+            return self.matrix(data) @ x
+        out = np.zeros(self.shape[0])
+        _sparsetools.csr_matvec(self.shape[0], self.shape[1], self.indptr, self.indices,
+                                np.ascontiguousarray(data, dtype=float), x, out)
+        return out
+
+    def rmatvec(self, data: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """M' y for M = (this pattern, data), float64 (CSR arrays of M are CSC arrays of M')."""
+        y = np.ascontiguousarray(y, dtype=float)
+        if _sparsetools is None:  # pragma: no cover
+            return self.matrix(data).T @ y
+        out = np.zeros(self.shape[1])
+        _sparsetools.csc_matvec(self.shape[1], self.shape[0], self.indptr, self.indices,
+                                np.ascontiguousarray(data, dtype=float), y, out)
+        return out
 
 
 def ruiz_left_factor(pattern: CsrPattern, data: np.ndarray, iterations: int,

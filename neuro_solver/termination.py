@@ -26,7 +26,6 @@ neuron states and decides, in this order:
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 from neuro_solver.counters import count_out_of_range
 from neuro_solver.preconditioning import PreconditionedProblem
@@ -78,8 +77,7 @@ def primal_infeasibility_radius(pre: PreconditionedProblem, delta_eq: np.ndarray
     d_eq = np.nan_to_num(np.asarray(delta_eq, dtype=float))
     h = pre.h / pre.scale
     d_in = np.where(np.isfinite(h), np.maximum(np.nan_to_num(np.asarray(delta_ineq, float)), 0.0), 0.0)
-    H = sp.vstack([pre.A_matrix(), pre.G_matrix()], format="csr")
-    d = H.T @ np.concatenate([d_eq, d_in])
+    d = pre.A_pattern.rmatvec(pre.A, d_eq) + pre.G_pattern.rmatvec(pre.G, d_in)
     lb, ub = pre.lb / pre.scale, pre.ub / pre.scale
     takes_lb = (d > 0) & np.isfinite(lb)  # min over X of d'x sits at lb where d > 0, ub where d < 0
     takes_ub = (d < 0) & np.isfinite(ub)

@@ -83,8 +83,11 @@ class QP:
 
     def violations(self, z: np.ndarray) -> dict[str, float]:
         """Max violation per family in the QP's own units: eq |Az-b|, ineq (Gz-h)+, bounds."""
-        eq = float(np.max(np.abs(self.A @ z - self.b), initial=0.0))
-        ineq = float(np.max(self.G @ z - self.h, initial=0.0))
+        return self._violations(z, self.A @ z, self.G @ z)
+
+    def _violations(self, z: np.ndarray, Az: np.ndarray, Gz: np.ndarray) -> dict[str, float]:
+        eq = float(np.max(np.abs(Az - self.b), initial=0.0))
+        ineq = float(np.max(Gz - self.h, initial=0.0))
         bound = float(max(np.max(self.lb - z, initial=0.0), np.max(z - self.ub, initial=0.0)))
         return {"eq": eq, "ineq": max(ineq, 0.0), "bound": max(bound, 0.0)}
 
@@ -94,13 +97,20 @@ class QP:
 
     def relative_primal_residual(self, z: np.ndarray) -> float:
         """primal_residual / (1 + max(|b|, |h finite|, |Az|, |Gz|)), a scale-free feasibility measure."""
+        return self.primal_residuals(z)[1]
+
+    def primal_residuals(self, z: np.ndarray) -> tuple[float, float]:
+        """(primal_residual, relative_primal_residual) from one product with A and one with G
+        (a solver reporting both per solve pays for the products once)."""
+        Az, Gz = self.A @ z, self.G @ z
+        residual = max(self._violations(z, Az, Gz).values())
         scale = max(
             np.max(np.abs(self.b), initial=0.0),
             np.max(np.abs(self.h[np.isfinite(self.h)]), initial=0.0),
-            np.max(np.abs(self.A @ z), initial=0.0),
-            np.max(np.abs(self.G @ z), initial=0.0),
+            np.max(np.abs(Az), initial=0.0),
+            np.max(np.abs(Gz), initial=0.0),
         )
-        return self.primal_residual(z) / (1.0 + scale)
+        return residual, residual / (1.0 + scale)
 
     def variable_scale(self) -> np.ndarray | None:
         """The metadata's variable scale s (z = diag(s) z_scaled), or None when none was given.

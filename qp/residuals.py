@@ -15,20 +15,38 @@ from qp.problem import QP
 BOUND_GROUPS_KEY = "bound_groups"
 
 
+def stationarity_terms(qp: QP, x: np.ndarray, y_eq: np.ndarray,
+                       y_ineq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(P x, q, A'y_eq, G'y_ineq): the terms of the stationarity residual, each formed once, for
+    callers that need several of the measures below."""
+    return qp.P @ x, qp.q, qp.A.T @ y_eq, qp.G.T @ y_ineq
+
+
+def stationarity(terms: tuple[np.ndarray, ...]) -> np.ndarray:
+    """P x + q + A'y_eq + G'y_ineq from `stationarity_terms` (added in that order)."""
+    Px, q, ATy, GTy = terms
+    return Px + q + ATy + GTy
+
+
+def dual_residuals(terms: tuple[np.ndarray, ...], y_bound: np.ndarray) -> tuple[float, float]:
+    """(dual_residual, relative_dual_residual) from `stationarity_terms` and the bound duals."""
+    r = stationarity(terms) + y_bound
+    residual = float(np.max(np.abs(r), initial=0.0))
+    scale = max(float(np.max(np.abs(t), initial=0.0)) for t in (*terms, y_bound))
+    return residual, residual / (1.0 + scale)
+
+
 def dual_residual(qp: QP, x: np.ndarray, y_eq: np.ndarray, y_ineq: np.ndarray,
                   y_bound: np.ndarray) -> float:
     """||P x + q + A'y_eq + G'y_ineq + y_bound||_inf in the QP's own units."""
-    r = qp.P @ x + qp.q + qp.A.T @ y_eq + qp.G.T @ y_ineq + y_bound
-    return float(np.max(np.abs(r), initial=0.0))
+    return dual_residuals(stationarity_terms(qp, x, y_eq, y_ineq), y_bound)[0]
 
 
 def relative_dual_residual(qp: QP, x: np.ndarray, y_eq: np.ndarray, y_ineq: np.ndarray,
                            y_bound: np.ndarray) -> float:
     """dual_residual / (1 + the largest of ||P x||, ||q||, ||A'y_eq||, ||G'y_ineq||, ||y_bound||)
     (infinity norms): OSQP's scale-free stationarity measure."""
-    terms = (qp.P @ x, qp.q, qp.A.T @ y_eq, qp.G.T @ y_ineq, y_bound)
-    scale = max(float(np.max(np.abs(t), initial=0.0)) for t in terms)
-    return dual_residual(qp, x, y_eq, y_ineq, y_bound) / (1.0 + scale)
+    return dual_residuals(stationarity_terms(qp, x, y_eq, y_ineq), y_bound)[1]
 
 
 def _max_or_zero(values: np.ndarray) -> float:

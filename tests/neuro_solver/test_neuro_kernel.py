@@ -109,3 +109,19 @@ def test_dual_order_reads_the_transpose_of_any_stored_entry_order():
     with pytest.raises(ValueError, match="transpose"):
         dual_order(W_x, sp.csc_matrix(np.ones((n, m), dtype=np.int64)))
 
+
+def test_pattern_products_equal_the_dense_products():
+    import scipy.sparse as sp
+
+    from neuro_solver.preconditioning import CsrPattern
+
+    rng = np.random.default_rng(8)
+    dense = np.where(rng.random((6, 9)) < 0.3, rng.normal(size=(6, 9)), 0.0)
+    dense[2] = 0.0  # an empty row
+    pattern = CsrPattern.of(sp.csr_matrix(dense))
+    data = pattern.data_of(sp.csr_matrix(dense), "M")
+    x, y = rng.normal(size=9), rng.normal(size=6)
+    np.testing.assert_allclose(pattern.matvec(data, x), dense @ x, rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(pattern.rmatvec(data, y), dense.T @ y, rtol=1e-14, atol=1e-14)
+    empty = CsrPattern.of(sp.csr_matrix((0, 9)))
+    assert empty.rmatvec(np.zeros(0), np.zeros(0)).shape == (9,)

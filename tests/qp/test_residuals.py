@@ -46,3 +46,21 @@ def test_dual_residual_is_the_stationarity_norm():
     y_eq, y_in, y_b = np.array([1.0, 0.0, 0.0]), np.array([0.0]), np.zeros(3)
     # P x + q + A' y = (0.5 + 1, 0.5 + 1, 2): infinity norm 2
     assert dual_residual(qp, x, y_eq, y_in, y_b) == pytest.approx(2.0)
+
+
+def test_residual_pairs_match_the_hand_worked_values():
+    from qp.residuals import dual_residuals, stationarity_terms
+
+    qp = _qp()
+    z = np.array([0.8, -0.25, 3.5])
+    # largest violation: eq row 2 |0.8 - 3.5| = 2.7; scale max(|b| 2, |h| 0.5, |Az| 3.5, |Gz| 0.8)
+    primal, relative = qp.primal_residuals(z)
+    assert primal == pytest.approx(2.7)
+    assert relative == pytest.approx(2.7 / (1.0 + 3.5))
+    x = np.array([0.5, 0.5, 2.0])
+    y_eq, y_in, y_b = np.array([1.0, 0.0, 0.0]), np.array([0.5]), np.array([0.0, -1.0, 0.0])
+    # P x + q + A'y + G'y + y_b = (0.5 + 1 + 0.5, 0.5 + 1 - 1, 2) = (2, 0.5, 2); the largest
+    # term is P x (2), so the relative residual is 2 / 3
+    dual, relative_dual = dual_residuals(stationarity_terms(qp, x, y_eq, y_in), y_b)
+    assert dual == pytest.approx(2.0)
+    assert relative_dual == pytest.approx(2.0 / 3.0)
