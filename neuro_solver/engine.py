@@ -18,8 +18,8 @@ that loop:
 * "scipy", the reference implementation: per iteration two sparse mat-vecs on the fused
   matrices (the same synaptic operations as Q x, A x and A' gamma) plus a few in-place vector
   operations, one named function per update line; nothing is allocated inside the loop.
-* "compiled": `neuro_solver.kernel`, the same arithmetic in one compiled loop over the CSR of
-  W_x (A' gamma as a scatter along the constraint rows' entries), counters included.
+* "compiled": `neuro_solver.kernel`, the same arithmetic in one compiled loop over the same CSR
+  arrays (A' gamma as a scatter along W_x's rows or a gather along W_dual's), counters included.
   Bit-identical to "scipy" in both precisions (tests/neuro_solver/test_neuro_kernel.py);
   "auto" picks it when numba imports.
 """
@@ -193,12 +193,13 @@ class _Engine:
                 np.concatenate([net.fanout_eq, net.fanout_ineq]), net.axons_variable,
                 net.axons_dual)
         pat = self._pattern
-        args = (net.n, net.m_eq, m, pat.wx_ptr, pat.wx_idx, net.W_x.data,
-                pat.dual_weights(net.W_dual), net.acc_x_init,
+        args = (net.n, net.m_eq, m, pat.wx_ptr, pat.wx_idx, net.W_x.data, pat.wd_ptr,
+                pat.wd_idx, pat.dual_weights(net.W_dual), pat.scatter_duals, net.acc_x_init,
                 self._acc_x[:n], x, w, gamma, net.lb if net.has_bounds else x,
                 net.ub if net.has_bounds else x, bool(net.has_bounds), pat.q_diagonal)
         tail = (bool(self.correct_warm_start_quirk), bool(self.count_events), pat.fan_x,
-                pat.fan_g, pat.axons_x, pat.axons_g, tally, flags, self._sent_dual)
+                pat.fan_g, pat.axons_x, pat.axons_g, tally, flags, self._sent_dual,
+                self._acc_x[n:])
         middle = self._kernel_parameters(halvings, doublings)
         coding, sent = self._coding(x, gamma)
         run_kernel = self._kernel_function()
@@ -306,12 +307,11 @@ class FixedPointEngine(_Engine):
         """Plain: the receivers read x and gamma themselves. Sigma-delta: their own copies, which
         start empty (zero) like the synapse buffers, or at x_0 when the quirk is corrected."""
         sd = self.sigma_delta
-        dendrites = self._acc_x[self.network.n:]  # the kernel's scratch for the row sums
         if sd is None:
-            return (dendrites, False, 0, 0, x, gamma), None
+            return (False, 0, 0, x, gamma), None
         x_sent = x.copy() if self.correct_warm_start_quirk else np.zeros_like(x)
         gamma_sent = np.zeros_like(gamma)
-        return (dendrites, True, int(sd.threshold), int(sd.halving_iterations), x_sent,
+        return (True, int(sd.threshold), int(sd.halving_iterations), x_sent,
                 gamma_sent), (x_sent, gamma_sent)
 
     def _kernel_function(self) -> Callable:

@@ -46,6 +46,16 @@ def _njit(function):
     return numba.njit(cache=True, nogil=True)(function)
 
 
+# Rows at least this long are summed by a loop LLVM may vectorise (AVX-512 gathers pay off on
+# the closed loop's 33-47-entry dynamics rows); shorter rows by a scalar loop with a bounds
+# guard on the source index (`col >= size` ends the row; never true for a pattern built by
+# `KernelPattern.of`), which keeps LLVM from vectorising them: on 1-10-entry rows its gathers
+# measured slower than scalar code. (The loops are written out at each use: numba passes the
+# array structs to a jitted helper, even one marked for inlining, with reference counting that
+# measured 3-4x slower per iteration.)
+LONG_ROW = 16
+
+
 @_njit
 def _count_out_of_range(x, w, gamma, lo_state, hi_state):
     """State values outside [lo_state, hi_state] (only called when the running extremes say
@@ -84,27 +94,25 @@ def _tally_duals(m_eq, m, sent_g, w, gamma, fan_g, axons_g, top, bottom):
 # per row than the inline loop here. Data-dependent branches are replaced by selects and 0/1
 # sums where the outcome changes from row to row (which duals are zero, which bounds bind).
 #
-# Per iteration (docs/throughput.md, "the kernel since"): the constraint rows' A x gathers; the
+# Per iteration (docs/throughput.md, "the kernel since"): the constraint rows' A x sums; the
 # constraint neurons' updates as branch-free passes over contiguous arrays (they vectorise);
-# the A' gamma products as a scatter along the same CSR entries, row by row, skipped for a zero
-# dual (an inactive inequality costs no A' products, as on the chip, and W_dual is never walked
-# by columns); the variable updates and the counters as passes of their own. The gathers and
-# scatters carry a bounds guard on the source index (`col >= n` ends the row; never true for a
-# pattern built by `KernelPattern.of`): it also keeps LLVM from vectorising these 1-10-entry
-# rows with gathers, which measured slower than the scalar loop on this machine's AVX-512 core.
+# A' gamma as a scatter or a gather (see `KernelPattern.scatter_duals`); the variable updates
+# and the counters as passes of their own.
 
 @_njit
-def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_dat, bias, acc,
-                     x, w, gamma, lb, ub, has_bounds, q_diagonal,
+def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx, wd_dat,
+                     scatter_duals, bias, acc, x, w, gamma, lb, ub, has_bounds, q_diagonal,
                      row_shift, c_shift, alpha_m, alpha_shift, halvings,
                      beta_m, beta_shift, doublings, first_products,
                      count, fan_x, fan_g, axons_x, axons_g, tally, flags, sent_g,
                      acc_g, sigma_delta, threshold0, halving_iterations, x_sent, gamma_sent):
     """Iterations [j0, j1) of the integer engine, in place on x, w, gamma (int64).
 
-    wx_*: CSR of W_x = [Q; A; G]; wd_dat: the A' and G' weights (W_dual) in the order of W_x's
-    A and G entries, so constraint row c scatters gamma_c along the entries it gathered x from.
-    Integer sums are exact in any order, so the scatter gives what scipy's csc_matvec gives.
+    wx_*: CSR of W_x = [Q; A; G]. The A' gamma product, by `scatter_duals`: True, each
+    constraint row scatters its gamma along the entries it gathered x from (wd_dat: W_dual's
+    weights in the order of W_x's A and G entries; wd_ptr, wd_idx unused), skipped for a zero
+    gamma; False, each variable neuron gathers along its row of W_dual (wd_*: that CSR). Integer
+    sums are exact in any order, so both give what scipy's csc_matvec gives.
 
     tally[:, j] holds iteration j's messages (variable, equality, inequality neurons), synaptic
     operations and routed packets (one per connection process a message enters). flags[0]
@@ -121,56 +129,61 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_dat, bias, a
     """
     hi_state = STATE_MAX
     lo_state = STATE_MIN
+    offset = wx_ptr[n]
     for j in range(j0, j1):
         products = j > 0 or first_products
         threshold = threshold0
         if halving_iterations > 0:
             threshold = threshold0 >> min(j // halving_iterations, 62)
         plain = 0
-        # t = 2j+1, variable neurons: acc = P + Q x_j (A' gamma_j is added by the scatter below)
-        if q_diagonal:
-            if products:
-                for i in range(n):
-                    acc[i] = bias[i] + wx_dat[i] * x_sent[i]
-            else:
-                for i in range(n):
-                    acc[i] = bias[i]
+        # t = 2j+1, variable neurons: acc = P + Q x_j (A' gamma_j is added below)
+        if not products:
+            for i in range(n):
+                acc[i] = bias[i]
+        elif q_diagonal:
+            for i in range(n):
+                acc[i] = bias[i] + wx_dat[i] * x_sent[i]
         else:
             for i in range(n):
                 s = bias[i]
-                if products:
-                    for jj in range(wx_ptr[i], wx_ptr[i + 1]):
+                p0 = wx_ptr[i]
+                p1 = wx_ptr[i + 1]
+                if p1 - p0 >= LONG_ROW:
+                    for jj in range(p0, p1):
+                        s += wx_dat[jj] * x_sent[wx_idx[jj]]
+                else:
+                    for jj in range(p0, p1):
                         col = wx_idx[jj]
                         if col >= n:
                             break
                         s += wx_dat[jj] * x_sent[col]
                 acc[i] = s
-        # t = 2j+1, constraint neurons: e = A x - K, omega, w, gamma; gamma then arrives at
-        # t = 2j+2 on the variable accumulators along column c of A' (scattered at once)
+        # t = 2j+1, constraint neurons: e = A x - K, omega, w, gamma
+        if not products:
+            for c in range(m):
+                acc_g[c] = bias[n + c]
+        else:
+            for c in range(m):
+                s = bias[n + c]
+                p0 = wx_ptr[n + c]
+                p1 = wx_ptr[n + c + 1]
+                if p1 - p0 >= LONG_ROW:
+                    for jj in range(p0, p1):
+                        s += wx_dat[jj] * x_sent[wx_idx[jj]]
+                else:
+                    for jj in range(p0, p1):
+                        col = wx_idx[jj]
+                        if col >= n:
+                            break
+                        s += wx_dat[jj] * x_sent[col]
+                acc_g[c] = s
         b = beta_m << doublings[j]
-        sent_eq = 0
-        sent_in = 0
-        ops = 0
-        packets = 0
-        top = lo_state
-        bottom = hi_state
-        offset = wx_ptr[n]
-        for c in range(m):
-            r = n + c
-            s = bias[r]
-            if products:
-                for jj in range(wx_ptr[r], wx_ptr[r + 1]):
-                    col = wx_idx[jj]
-                    if col >= n:
-                        break
-                    s += wx_dat[jj] * x_sent[col]
-            acc_g[c] = s
         for c in range(m_eq):
             om = ((acc_g[c] >> row_shift) * b) >> beta_shift
             wc = w[c] + om
             w[c] = wc
             gamma[c] = wc + om
-        for c in range(m_eq, m):
+        for c in range(m_eq, m):  # extension: ReLU
             om = ((acc_g[c] >> row_shift) * b) >> beta_shift
             wc = max(w[c] + om, 0)
             w[c] = wc
@@ -185,15 +198,37 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_dat, bias, a
         else:
             for c in range(m):
                 sent_g[c] = 1 if gamma[c] != 0 else 0
-        for c in range(m):
-            held = gamma_sent[c]
-            if held != 0:
-                r = n + c
-                for jj in range(wx_ptr[r], wx_ptr[r + 1]):
-                    col = wx_idx[jj]
-                    if col >= n:
-                        break
-                    acc[col] += wd_dat[jj - offset] * held
+        # t = 2j+2: gamma arrives on the variable accumulators along A'
+        if scatter_duals:
+            for c in range(m):
+                held = gamma_sent[c]
+                if held != 0:
+                    for jj in range(wx_ptr[n + c], wx_ptr[n + c + 1]):
+                        col = wx_idx[jj]
+                        if col >= n:
+                            break
+                        acc[col] += wd_dat[jj - offset] * held
+        else:
+            for i in range(n):
+                s = acc[i]
+                p0 = wd_ptr[i]
+                p1 = wd_ptr[i + 1]
+                if p1 - p0 >= LONG_ROW:
+                    for jj in range(p0, p1):
+                        s += wd_dat[jj] * gamma_sent[wd_idx[jj]]
+                else:
+                    for jj in range(p0, p1):
+                        col = wd_idx[jj]
+                        if col >= m:
+                            break
+                        s += wd_dat[jj] * gamma_sent[col]
+                acc[i] = s
+        sent_eq = 0
+        sent_in = 0
+        ops = 0
+        packets = 0
+        top = lo_state
+        bottom = hi_state
         if count:
             sent_eq, sent_in, ops, packets, top, bottom = _tally_duals(
                 m_eq, m, sent_g, w, gamma, fan_g, axons_g, top, bottom)
@@ -201,13 +236,13 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_dat, bias, a
         a = alpha_m >> halvings[j]
         if a == 0 and flags[1] < 0:
             flags[1] = j
-        sent_x = 0
         if has_bounds:
             for i in range(n):
                 x[i] = max(min(x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift), ub[i]), lb[i])
         else:
             for i in range(n):
                 x[i] = x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift)
+        sent_x = 0
         if sigma_delta:
             for i in range(n):
                 xi = x[i]
@@ -238,91 +273,125 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_dat, bias, a
 
 
 @_njit
-def float_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_dat, bias, acc,
-                     x, w, gamma, lb, ub, has_bounds, q_diagonal, alphas, betas,
-                     first_products, count, fan_x, fan_g, axons_x, axons_g, tally, flags,
-                     sent_g):
+def float_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx, wd_dat,
+                     scatter_duals, bias, acc, x, w, gamma, lb, ub, has_bounds, q_diagonal,
+                     alphas, betas, first_products, count, fan_x, fan_g, axons_x, axons_g,
+                     tally, flags, sent_g, acc_g):
     """Iterations [j0, j1) of the float twin (float64 states, per-iteration alpha_j, beta_j).
 
-    The gather and scatter of `fixed_iterations`, fused row by row, in scipy's order of additions (each variable
-    accumulator receives bias, Q x along its row, then the A' gamma terms by ascending c, as
-    csr_matvec then csc_matvec add them), so it stays bit-identical to the scipy path; unlike
-    the integer kernel it scatters zero duals too (adding a zero product can change the sign of
-    a zero accumulator). The ReLU and the clip keep a NaN as np.maximum/np.minimum do."""
+    The passes of `fixed_iterations` in scipy's order of additions: each accumulator receives
+    its bias, then its row's products in stored order (csr_matvec), then the A' gamma terms by
+    ascending c (csc_matvec; the scatter runs the rows in that order, the gather walks W_dual's
+    rows sorted by column), so it stays bit-identical to the scipy path. Unlike the integer
+    kernel it scatters zero duals too (adding a zero product can change the sign of a zero
+    accumulator). The ReLU and the clip keep a NaN as np.maximum/np.minimum do."""
     hi_state = float(STATE_MAX)
     lo_state = float(STATE_MIN)
+    offset = wx_ptr[n]
     for j in range(j0, j1):
         products = j > 0 or first_products
-        if q_diagonal:
-            if products:
-                for i in range(n):
-                    acc[i] = bias[i] + wx_dat[i] * x[i]
-            else:
-                for i in range(n):
-                    acc[i] = bias[i]
+        if not products:
+            for i in range(n):
+                acc[i] = bias[i]
+        elif q_diagonal:
+            for i in range(n):
+                acc[i] = bias[i] + wx_dat[i] * x[i]
         else:
             for i in range(n):
                 s = bias[i]
-                if products:
-                    for jj in range(wx_ptr[i], wx_ptr[i + 1]):
+                p0 = wx_ptr[i]
+                p1 = wx_ptr[i + 1]
+                if p1 - p0 >= LONG_ROW:
+                    for jj in range(p0, p1):
+                        s += wx_dat[jj] * x[wx_idx[jj]]
+                else:
+                    for jj in range(p0, p1):
                         col = wx_idx[jj]
                         if col >= n:
                             break
                         s += wx_dat[jj] * x[col]
                 acc[i] = s
+        if not products:
+            for c in range(m):
+                acc_g[c] = bias[n + c]
+        else:
+            for c in range(m):
+                s = bias[n + c]
+                p0 = wx_ptr[n + c]
+                p1 = wx_ptr[n + c + 1]
+                if p1 - p0 >= LONG_ROW:
+                    for jj in range(p0, p1):
+                        s += wx_dat[jj] * x[wx_idx[jj]]
+                else:
+                    for jj in range(p0, p1):
+                        col = wx_idx[jj]
+                        if col >= n:
+                            break
+                        s += wx_dat[jj] * x[col]
+                acc_g[c] = s
         b = betas[j]
+        for c in range(m_eq):
+            om = acc_g[c] * b
+            wc = w[c] + om
+            w[c] = wc
+            gamma[c] = wc + om
+        for c in range(m_eq, m):
+            om = acc_g[c] * b
+            wc = w[c] + om
+            wc = 0.0 if wc < 0.0 else wc
+            w[c] = wc
+            g = wc + om
+            gamma[c] = 0.0 if g < 0.0 else g
+        for c in range(m):
+            sent_g[c] = 1 if gamma[c] != 0 else 0
+        if scatter_duals:
+            for c in range(m):
+                g = gamma[c]
+                for jj in range(wx_ptr[n + c], wx_ptr[n + c + 1]):
+                    col = wx_idx[jj]
+                    if col >= n:
+                        break
+                    acc[col] += wd_dat[jj - offset] * g
+        else:
+            for i in range(n):
+                s = acc[i]
+                p0 = wd_ptr[i]
+                p1 = wd_ptr[i + 1]
+                if p1 - p0 >= LONG_ROW:
+                    for jj in range(p0, p1):
+                        s += wd_dat[jj] * gamma[wd_idx[jj]]
+                else:
+                    for jj in range(p0, p1):
+                        col = wd_idx[jj]
+                        if col >= m:
+                            break
+                        s += wd_dat[jj] * gamma[col]
+                acc[i] = s
         sent_eq = 0
         sent_in = 0
         ops = 0
         packets = 0
         top = lo_state
         bottom = hi_state
-        offset = wx_ptr[n]
-        for c in range(m):
-            r = n + c
-            p0 = wx_ptr[r]
-            p1 = wx_ptr[r + 1]
-            s = bias[r]
-            if products:
-                for jj in range(p0, p1):
-                    col = wx_idx[jj]
-                    if col >= n:
-                        break
-                    s += wx_dat[jj] * x[col]
-            om = s * b
-            wc = w[c] + om
-            inequality = c >= m_eq
-            if inequality:
-                wc = 0.0 if wc < 0.0 else wc
-            g = wc + om
-            if inequality:
-                g = 0.0 if g < 0.0 else g
-            w[c] = wc
-            gamma[c] = g
-            for jj in range(p0, p1):
-                col = wx_idx[jj]
-                if col >= n:
-                    break
-                acc[col] += wd_dat[jj - offset] * g
-            sent_g[c] = 1 if g != 0 else 0
         if count:
             sent_eq, sent_in, ops, packets, top, bottom = _tally_duals(
                 m_eq, m, sent_g, w, gamma, fan_g, axons_g, top, bottom)
         a = alphas[j]
-        sent_x = 0
         for i in range(n):
             xi = x[i] - acc[i] * a
             if has_bounds:
                 xi = ub[i] if xi > ub[i] else xi
                 xi = lb[i] if xi < lb[i] else xi
             x[i] = xi
-            sent = 1 if xi != 0 else 0
-            sent_x += sent
-            ops += fan_x[i] * sent
-            packets += axons_x[i] * sent
-            top = max(top, xi)
-            bottom = min(bottom, xi)
         if count:
+            sent_x = 0
+            for i in range(n):
+                sent = 1 if x[i] != 0 else 0
+                sent_x += sent
+                ops += fan_x[i] * sent
+                packets += axons_x[i] * sent
+                top = max(top, x[i])
+                bottom = min(bottom, x[i])
             tally[0, j] = sent_x
             tally[1, j] = sent_eq
             tally[2, j] = sent_in
@@ -338,10 +407,16 @@ class KernelPattern:
 
     Attributes:
         wx_ptr, wx_idx: CSR of W_x = [Q; A; G] (rows: receivers at t = 2j+1).
-        wd_order: W_dual.data[wd_order] lists the A' and G' weights in the order of W_x's A
-            and G entries (the scatter's order); None when it is that order already (the
-            networks of `Network.empty_for` build W_dual from the same arrays), so no copy is
-            made per solve.
+        scatter_duals: how the kernel forms A' gamma. True when most constraint entries sit in
+            rows shorter than `LONG_ROW` (sparse stage couplings, many inactive inequalities):
+            each row scatters its gamma along its own entries, a zero gamma costs nothing.
+            False (long, dense dynamics rows): each variable gathers along its row of W_dual,
+            which vectorises.
+        wd_ptr, wd_idx: CSR of W_dual (its rows: the variable neurons; entries by ascending
+            column, the order scipy's csc_matvec adds them in); used when not scatter_duals.
+        wd_order: W_dual.data[wd_order] lists W_dual's weights in the order the kernel reads
+            them (W_x's constraint entries when scattering, the CSR above when gathering); None
+            when that is W_dual's own order, so no copy is made per solve.
         q_diagonal: every row of Q holds exactly its diagonal entry (the MPC cost), so Q x is
             one pass over the diagonal.
         fan_x, fan_g: the senders' fan-outs (int64).
@@ -350,6 +425,9 @@ class KernelPattern:
 
     wx_ptr: np.ndarray
     wx_idx: np.ndarray
+    scatter_duals: bool
+    wd_ptr: np.ndarray
+    wd_idx: np.ndarray
     wd_order: np.ndarray | None
     q_diagonal: bool
     fan_x: np.ndarray
@@ -364,15 +442,28 @@ class KernelPattern:
         n = W_x.shape[1]
         q_diagonal = bool(np.array_equal(W_x.indptr[: n + 1], np.arange(n + 1))
                           and np.array_equal(W_x.indices[:n], np.arange(n)))
+        lengths = np.diff(W_x.indptr[n:])
+        scatter = bool(2 * lengths[lengths < LONG_ROW].sum() > lengths.sum())
+        if scatter:
+            wd_ptr = wd_idx = np.zeros(1, dtype=np.uint32)
+            order = dual_order(W_x, W_dual)
+        else:
+            positions = sp.csc_matrix((np.arange(W_dual.nnz, dtype=np.int64), W_dual.indices,
+                                       W_dual.indptr), shape=W_dual.shape).tocsr()
+            positions.sort_indices()
+            wd_ptr = unsigned_indices(positions.indptr)
+            wd_idx = unsigned_indices(positions.indices)
+            order = np.asarray(positions.data, dtype=np.int64)
         return cls(wx_ptr=unsigned_indices(W_x.indptr), wx_idx=unsigned_indices(W_x.indices),
-                   wd_order=dual_order(W_x, W_dual), q_diagonal=q_diagonal,
+                   scatter_duals=scatter, wd_ptr=wd_ptr, wd_idx=wd_idx, wd_order=order,
+                   q_diagonal=q_diagonal,
                    fan_x=np.rint(fanout_variable).astype(np.int64),
                    fan_g=np.rint(fanout_dual).astype(np.int64),
                    axons_x=np.asarray(axons_variable, dtype=np.int64),
                    axons_g=np.asarray(axons_dual, dtype=np.int64))
 
     def dual_weights(self, W_dual: sp.csc_matrix) -> np.ndarray:
-        """W_dual's values in the scatter's order (the values change per QP, the order not)."""
+        """W_dual's values in the order the kernel reads them (the values change per QP)."""
         return W_dual.data if self.wd_order is None else W_dual.data[self.wd_order]
 
 

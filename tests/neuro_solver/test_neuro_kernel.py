@@ -125,3 +125,36 @@ def test_pattern_products_equal_the_dense_products():
     np.testing.assert_allclose(pattern.rmatvec(data, y), dense.T @ y, rtol=1e-14, atol=1e-14)
     empty = CsrPattern.of(sp.csr_matrix((0, 9)))
     assert empty.rmatvec(np.zeros(0), np.zeros(0)).shape == (9,)
+
+
+def _dense_row_qp(seed: int):
+    """Rows of 30-40 entries (like the closed loop's dynamics rows) and a non-diagonal Q."""
+    from qp.problem import make_qp
+
+    rng = np.random.default_rng(seed)
+    n, m_eq, m_in = 40, 12, 8
+    L = rng.normal(size=(n, n)) * (rng.random((n, n)) < 0.1)
+    P = L @ L.T + np.eye(n)
+    A = rng.normal(size=(m_eq, n)) * (rng.random((m_eq, n)) < 0.9)
+    G = rng.normal(size=(m_in, n)) * (rng.random((m_in, n)) < 0.8)
+    x_feasible = rng.normal(size=n)
+    return make_qp(P, rng.normal(size=n), A=A, b=A @ x_feasible, G=G,
+                   h=G @ x_feasible + rng.random(m_in), lb=np.full(n, -3.0), ub=np.full(n, 3.0))
+
+
+@pytest.mark.parametrize("precision", ["fixed", "float"])
+def test_compiled_equals_scipy_on_long_rows_where_the_kernel_gathers_the_duals(precision):
+    qp = _dense_row_qp(11)
+    first, _ = _solve_both(qp, precision=precision, iterations=90, scale_exponent=10)
+    a, b = _solve_both(qp, trace=("x", "gamma"), warm=(first.x, first.y_eq, first.y_ineq),
+                       precision=precision, iterations=70, scale_exponent=10,
+                       dual_warm_start=True)
+    _assert_identical(a, b)
+    solver = NeuroSolver(NeuroSettings(precision=precision, iterations=3, backend="compiled"))
+    solver.setup(qp)
+    solver.solve()
+    assert solver.engine._pattern.scatter_duals is False  # most entries sit in long rows
+    short = NeuroSolver(NeuroSettings(iterations=3, backend="compiled"))
+    short.setup(synthetic_mpc_qp(SyntheticMpcSpec(horizon=4, friction=True, bounds=True), seed=5))
+    short.solve()
+    assert short.engine._pattern.scatter_duals is True
