@@ -57,12 +57,20 @@ except ImportError:  # pragma: no cover - private module; the public operators t
 
 @dataclass(frozen=True)
 class CsrPattern:
-    """The fixed sparsity of one matrix, with each stored entry's row index (for bincount)."""
+    """The fixed sparsity of one matrix, with each stored entry's row index (for bincount).
+
+    A QP's matrices are CSC (`qp.problem.QP`); for a canonical CSC source the pattern also keeps
+    that CSC's arrays and where each of its entries lands in the CSR, so `data_of` on a matrix
+    with the same CSC pattern (every per-tick update) is one gather, not a conversion.
+    """
 
     shape: tuple[int, int]
     indptr: np.ndarray
     indices: np.ndarray
     rows: np.ndarray
+    csc_indptr: np.ndarray | None = None
+    csc_indices: np.ndarray | None = None
+    csc_to_csr: np.ndarray | None = None
 
     @classmethod
     def of(cls, matrix: sp.spmatrix) -> CsrPattern:
@@ -70,7 +78,16 @@ class CsrPattern:
         m.sum_duplicates()
         m.sort_indices()
         rows = np.repeat(np.arange(m.shape[0], dtype=np.int64), np.diff(m.indptr))
-        return cls(shape=m.shape, indptr=m.indptr.copy(), indices=m.indices.copy(), rows=rows)
+        csc = {}
+        if sp.issparse(matrix) and matrix.format == "csc" and matrix.has_canonical_format:
+            order = sp.csc_matrix((np.arange(matrix.nnz, dtype=np.int64), matrix.indices,
+                                   matrix.indptr), shape=matrix.shape).tocsr()
+            order.sort_indices()
+            if np.array_equal(order.indptr, m.indptr) and np.array_equal(order.indices, m.indices):
+                csc = {"csc_indptr": matrix.indptr.copy(), "csc_indices": matrix.indices.copy(),
+                       "csc_to_csr": np.asarray(order.data, dtype=np.int64)}
+        return cls(shape=m.shape, indptr=m.indptr.copy(), indices=m.indices.copy(), rows=rows,
+                   **csc)
 
     @property
     def nnz(self) -> int:
@@ -82,6 +99,10 @@ class CsrPattern:
         Raises:
             SparsityPatternError: the matrix has a different shape or sparsity pattern.
         """
+        if (self.csc_to_csr is not None and sp.issparse(matrix) and matrix.format == "csc"
+                and matrix.shape == self.shape and np.array_equal(matrix.indptr, self.csc_indptr)
+                and np.array_equal(matrix.indices, self.csc_indices)):
+            return np.asarray(matrix.data, dtype=float)[self.csc_to_csr]
         m = sp.csr_matrix(matrix, dtype=float)
         m.sum_duplicates()
         m.sort_indices()

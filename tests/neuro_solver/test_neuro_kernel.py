@@ -158,3 +158,24 @@ def test_compiled_equals_scipy_on_long_rows_where_the_kernel_gathers_the_duals(p
     short.setup(synthetic_mpc_qp(SyntheticMpcSpec(horizon=4, friction=True, bounds=True), seed=5))
     short.solve()
     assert short.engine._pattern.scatter_duals is True
+
+
+def test_pattern_reads_a_csc_update_in_csr_order_and_still_rejects_a_new_pattern():
+    import scipy.sparse as sp
+
+    from neuro_solver.exceptions import SparsityPatternError
+    from neuro_solver.preconditioning import CsrPattern
+
+    rng = np.random.default_rng(9)
+    dense = np.where(rng.random((7, 5)) < 0.5, rng.normal(size=(7, 5)), 0.0)
+    pattern = CsrPattern.of(sp.csc_matrix(dense))
+    assert pattern.csc_to_csr is not None
+    update = np.where(dense != 0, rng.normal(size=dense.shape), 0.0)
+    update[dense != 0] += 10.0  # no new zeros: the same pattern
+    got = pattern.data_of(sp.csc_matrix(update), "M")
+    np.testing.assert_array_equal(got, sp.csr_matrix(update).data)  # row by row, as CSR
+    moved = update.copy()
+    moved[0, :] = 1.0  # entries where there were none
+    with pytest.raises(SparsityPatternError, match="M"):
+        pattern.data_of(sp.csc_matrix(moved), "M")
+    np.testing.assert_array_equal(pattern.data_of(sp.coo_matrix(update), "M"), got)
