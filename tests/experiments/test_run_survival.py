@@ -85,9 +85,9 @@ def test_a_terminating_signal_saves_the_run(tmp_path, signum):
                             text=True)
     assert verify.returncode == 0, verify.stderr
     ticks, _ = read_recording_scalars(recording)["tracking/vx_mps"]
-    # the signal may land in the middle of a tick's hooks: that tick is simulated and counted,
-    # but the recorder may not have logged it
-    assert summary["ticks"] - 1 <= len(ticks) <= summary["ticks"]
+    # the loop holds the signal while a tick's hooks run: the recording has exactly the ticks
+    # the summary counts
+    assert len(ticks) == summary["ticks"]
     assert not list(tmp_path.glob(".*partial*"))  # no temporary file left behind
 
 

@@ -273,3 +273,42 @@ def test_commands_and_controller_settings_must_be_finite_and_in_range(build):
 
     with pytest.raises(MpcError):
         build()
+
+
+def test_a_stop_signal_during_the_hooks_lands_after_the_tick_is_counted():
+    """A SIGTERM sent while a tick's hooks run waits for the rest of them and for the count:
+    the run ends "terminated" with every hook having seen exactly the counted ticks."""
+    import os
+    import signal
+
+    from experiments.runs.walk import build_components
+    from experiments.signals import terminate_on_signals
+    from mpc.centroidal_state import state_from_mujoco
+    from sim.closed_loop import ClosedLoop
+    from sim.exceptions import RunTerminated
+
+    config = WalkConfig(mpc=MpcConfig(horizon=8), loop=LoopConfig(duration_s=0.4),
+                        record=False, progress=False)
+
+    class SignalAtTick:
+        def __init__(self, tick):
+            self.tick, self.seen = tick, []
+
+        def on_tick(self, loop, record):
+            self.seen.append(record.tick)
+            if record.tick == self.tick:
+                os.kill(os.getpid(), signal.SIGTERM)  # handled at once unless held
+
+        def on_end(self, loop, outcome):
+            pass
+
+    first, after = SignalAtTick(3), KeepRecords()  # `after` runs behind the signalling hook
+    robot, _, _, controller = build_components(config)
+    loop = ClosedLoop(robot, controller, state_from_mujoco, config.loop, config.command,
+                      (first, after))
+    loop.reset(seed=0)
+    with terminate_on_signals(), pytest.raises(RunTerminated):
+        loop.run()
+    assert loop.outcome.status == "terminated"
+    assert first.seen == [0, 1, 2, 3] and [r.tick for r in after.records] == [0, 1, 2, 3]
+    assert loop.outcome.ticks == 4
