@@ -74,20 +74,29 @@ class CsrPattern:
 
     @classmethod
     def of(cls, matrix: sp.spmatrix) -> CsrPattern:
+        if sp.issparse(matrix) and matrix.format == "csc" and matrix.has_canonical_format:
+            return cls._of_canonical_csc(matrix)
         m = sp.csr_matrix(matrix)
         m.sum_duplicates()
         m.sort_indices()
         rows = np.repeat(np.arange(m.shape[0], dtype=np.int64), np.diff(m.indptr))
-        csc = {}
-        if sp.issparse(matrix) and matrix.format == "csc" and matrix.has_canonical_format:
-            order = sp.csc_matrix((np.arange(matrix.nnz, dtype=np.int64), matrix.indices,
-                                   matrix.indptr), shape=matrix.shape).tocsr()
-            order.sort_indices()
-            if np.array_equal(order.indptr, m.indptr) and np.array_equal(order.indices, m.indices):
-                csc = {"csc_indptr": matrix.indptr.copy(), "csc_indices": matrix.indices.copy(),
-                       "csc_to_csr": np.asarray(order.data, dtype=np.int64)}
-        return cls(shape=m.shape, indptr=m.indptr.copy(), indices=m.indices.copy(), rows=rows,
-                   **csc)
+        return cls(shape=m.shape, indptr=m.indptr.copy(), indices=m.indices.copy(), rows=rows)
+
+    @classmethod
+    def _of_canonical_csc(cls, matrix: sp.csc_matrix) -> CsrPattern:
+        """The CSR pattern of a CSC matrix without duplicates and with sorted rows: a stable
+        sort of its entries by row keeps each row's columns ascending."""
+        n_rows, n_cols = matrix.shape
+        order = np.argsort(matrix.indices, kind="stable")
+        columns = np.repeat(np.arange(n_cols, dtype=matrix.indices.dtype),
+                            np.diff(matrix.indptr))
+        counts = np.bincount(matrix.indices, minlength=n_rows)
+        indptr = np.zeros(n_rows + 1, dtype=matrix.indptr.dtype)
+        np.cumsum(counts, out=indptr[1:])
+        rows = np.repeat(np.arange(n_rows, dtype=np.int64), counts)
+        return cls(shape=matrix.shape, indptr=indptr, indices=columns[order], rows=rows,
+                   csc_indptr=matrix.indptr.copy(), csc_indices=matrix.indices.copy(),
+                   csc_to_csr=order.astype(np.int64))
 
     @property
     def nnz(self) -> int:

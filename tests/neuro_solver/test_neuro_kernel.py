@@ -179,3 +179,19 @@ def test_pattern_reads_a_csc_update_in_csr_order_and_still_rejects_a_new_pattern
     with pytest.raises(SparsityPatternError, match="M"):
         pattern.data_of(sp.csc_matrix(moved), "M")
     np.testing.assert_array_equal(pattern.data_of(sp.coo_matrix(update), "M"), got)
+
+
+def test_pattern_of_a_csc_matrix_is_its_csr_pattern():
+    import scipy.sparse as sp
+
+    from neuro_solver.preconditioning import CsrPattern
+
+    rng = np.random.default_rng(10)
+    dense = np.where(rng.random((9, 6)) < 0.4, rng.normal(size=(9, 6)), 0.0)
+    dense[4] = 0.0  # an empty row
+    reference = sp.csr_matrix(dense)
+    pattern = CsrPattern.of(sp.csc_matrix(dense))
+    np.testing.assert_array_equal(pattern.indptr, reference.indptr)
+    np.testing.assert_array_equal(pattern.indices, reference.indices)
+    np.testing.assert_array_equal(pattern.rows, np.nonzero(dense)[0])
+    np.testing.assert_array_equal(pattern.data_of(sp.csc_matrix(dense), "M"), reference.data)
