@@ -76,16 +76,16 @@ def _tally_duals(m_eq, m, sent_g, w, gamma, fan_g, axons_g, top, bottom):
     sent_in = 0
     ops = 0
     packets = 0
-    for c in range(m_eq):
-        sent_eq += sent_g[c]
-    for c in range(m_eq, m):
-        sent_in += sent_g[c]
     for c in range(m):
-        ops += fan_g[c] * sent_g[c]
-        packets += axons_g[c] * sent_g[c]
-    for c in range(m):
+        sent = sent_g[c]
+        sent_eq += sent if c < m_eq else 0
+        ops += fan_g[c] * sent
+        packets += axons_g[c] * sent
         top = max(top, max(w[c], gamma[c]))
         bottom = min(bottom, min(w[c], gamma[c]))
+    for c in range(m):
+        sent_in += sent_g[c]
+    sent_in -= sent_eq
     return sent_eq, sent_in, ops, packets, top, bottom
 
 
@@ -236,14 +236,28 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
         a = alpha_m >> halvings[j]
         if a == 0 and flags[1] < 0:
             flags[1] = j
-        if has_bounds:
-            for i in range(n):
-                x[i] = max(min(x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift), ub[i]), lb[i])
-        else:
-            for i in range(n):
-                x[i] = x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift)
         sent_x = 0
-        if sigma_delta:
+        if sigma_delta or not count:
+            if has_bounds:
+                for i in range(n):
+                    x[i] = max(min(x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift), ub[i]),
+                               lb[i])
+            else:
+                for i in range(n):
+                    x[i] = x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift)
+        if not sigma_delta and count:  # plain coding: update, count and range in one pass
+            for i in range(n):
+                xi = x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift)
+                if has_bounds:
+                    xi = max(min(xi, ub[i]), lb[i])
+                x[i] = xi
+                sent = 1 if xi != 0 else 0
+                sent_x += sent
+                ops += fan_x[i] * sent
+                packets += axons_x[i] * sent
+                top = max(top, xi)
+                bottom = min(bottom, xi)
+        elif sigma_delta:
             for i in range(n):
                 xi = x[i]
                 plain += 1 if xi != 0 else 0
@@ -252,16 +266,11 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                 sent_x += sent
                 ops += fan_x[i] * sent
                 packets += axons_x[i] * sent
-        elif count:
-            for i in range(n):
-                sent = 1 if x[i] != 0 else 0
-                sent_x += sent
-                ops += fan_x[i] * sent
-                packets += axons_x[i] * sent
         if count:
-            for i in range(n):
-                top = max(top, x[i])
-                bottom = min(bottom, x[i])
+            if sigma_delta:
+                for i in range(n):
+                    top = max(top, x[i])
+                    bottom = min(bottom, x[i])
             tally[0, j] = sent_x
             tally[1, j] = sent_eq
             tally[2, j] = sent_in
