@@ -86,8 +86,12 @@ def run(args: argparse.Namespace) -> int:
     precisions = [(p, True) for p in names]
     if args.with_uncounted:
         precisions += [(p, False) for p in names]
-    from experiments.outputs import write_json
+    import os
 
+    from experiments.outputs import write_json
+    from experiments.runs.provenance import provenance
+
+    load_before = os.getloadavg()[0]
     rows = run_bench(horizons, args.qp_dir, args.iterations, args.repeats, precisions,
                      not args.no_friction, args.seed, backends)
     print(f"{'qp':>10} {'precision':>9} {'counters':>8} {'n':>6} {'neurons':>8} {'(paper)':>8} "
@@ -105,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
             line += f" {r['scipy_over_compiled']:>14.2f} {r['bit_identical']!s:>9}"
         print(line)
     write_json(args.out, {"iterations": args.iterations, "repeats": args.repeats,
-                          "backends": list(backends), "rows": rows})
+                          "backends": list(backends), "rows": rows,
+                          "load_average_1min": [load_before, os.getloadavg()[0]],
+                          "provenance": provenance(args.seed)})
     print(f"wrote {args.out}")
     return 0
