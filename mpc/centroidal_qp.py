@@ -106,6 +106,8 @@ class CentroidalQpBuilder:
     joint_upper_rad: np.ndarray
     joint_velocity_weight: np.ndarray  # (12, 12) R block on joint velocities
     swing_force_tolerance_n: float = 0.05  # |f| bound of a swing foot (see build)
+    gather_values: bool = True  # one gather per tick into the fixed pattern; False: the earlier
+    # fill (block slices, a copy of the pattern), kept for the side-by-side loop benchmark
     _eq_pattern: sp.csc_matrix = field(init=False)
     _eq_perm: np.ndarray = field(init=False)
     _G: sp.csc_matrix = field(init=False)
@@ -119,6 +121,8 @@ class CentroidalQpBuilder:
         if self.max_normal_force_n <= 0:
             raise MpcError(f"max normal force must be > 0 N, got {self.max_normal_force_n}")
         self._build_eq_pattern()
+        self._build_eq_gather()
+        self._build_bound_indices()
         self._G = self._friction_matrix()
         self._P = self._cost_matrix()
         self._static_metadata = self._solver_metadata()
@@ -143,6 +147,64 @@ class CentroidalQpBuilder:
         self._eq_pattern, self._eq_perm = coo_to_csc_permutation(
             np.concatenate(rows), np.concatenate(cols), (lay.n_eq, lay.n_variables))
         self._idx = (ra, ca, rb, cb, rvx, cvx, rvu, cvu)
+
+    def _build_eq_gather(self) -> None:
+        """Where each stored entry of the equality pattern takes its value from, in one source
+        buffer per tick: [-A_0..-A_{N-1} (flat), -B (flat), V^x (flat), V^u (flat), 1]. The
+        entries in CSC order are then `buffer[gather]`, one vectorised copy per tick."""
+        n = self.layout.horizon
+        ra, ca, rb, cb, rvx, cvx, rvu, cvu = self._idx
+        k = np.arange(n)[:, None]
+        size_a, size_b = NX * NX, NX * NU
+        size_vx, size_vu = FOOT_VEL_ROWS * NX, FOOT_VEL_ROWS * NU
+        off_b = n * size_a
+        off_vx = off_b + n * size_b
+        off_vu = off_vx + n * size_vx
+        one = off_vu + n * size_vu  # the buffer's last entry holds 1.0
+        # source of each COO entry, in the COO order of _build_eq_pattern
+        dyn = np.concatenate([k * size_a + ra * NX + ca, off_b + k * size_b + rb * NU + cb,
+                              np.full((n, NX), one)], axis=1)
+        fv = np.concatenate([off_vx + k * size_vx + rvx * NX + cvx,
+                             off_vu + k * size_vu + rvu * NU + cvu], axis=1)
+        coo_source = np.concatenate([np.full(NX, one), dyn.ravel(), fv.ravel()])
+        self._eq_gather = coo_source[self._eq_perm]
+        self._eq_segments = (off_b, off_vx, off_vu, one)
+        self._eq_buffer = np.empty(one + 1)
+        self._eq_buffer[one] = 1.0
+        self._eq_gather.flags.writeable = False
+
+    def _build_bound_indices(self) -> None:
+        """Variable indices of the bound families (fixed per layout), computed once."""
+        lay = self.layout
+        u_idx, x_idx = lay.u_indices(), lay.x_indices()[1:]
+        self._force_idx = u_idx[:, ix.FORCES]
+        self._qd_idx = u_idx[:, ix.JOINT_VEL]
+        self._q_idx = x_idx[:, ix.JOINTS]
+
+    def _equality_matrix(self, lin: StageLinearization, vx: np.ndarray, vu: np.ndarray
+                         ) -> sp.csc_matrix:
+        """The equality rows' matrix: the stage blocks written into one buffer, then gathered
+        in CSC order into a fresh data array (a QP kept from an earlier tick keeps its values;
+        its index arrays are its own copies too, some solvers need them writeable)."""
+        if not self.gather_values:
+            n = self.layout.horizon
+            ra, ca, rb, cb, rvx, cvx, rvu, cvu = self._idx
+            eye = np.ones((n, NX))
+            dyn = np.concatenate([-lin.A[:, ra, ca], -lin.B[:, rb, cb], eye], axis=1).ravel()
+            fv = np.concatenate([vx[:, rvx, cvx], vu[:, rvu, cvu]], axis=1).ravel()
+            coo_data = np.concatenate([np.ones(NX), dyn, fv])
+            A = self._eq_pattern.copy()
+            A.data = coo_data[self._eq_perm]
+            return A
+        buf = self._eq_buffer
+        off_b, off_vx, off_vu, one = self._eq_segments
+        np.negative(lin.A.reshape(-1), out=buf[:off_b])
+        np.negative(lin.B.reshape(-1), out=buf[off_b:off_vx])
+        buf[off_vx:off_vu] = vx.reshape(-1)
+        buf[off_vu:one] = vu.reshape(-1)
+        pattern = self._eq_pattern
+        return sp.csc_matrix((buf[self._eq_gather], pattern.indices.copy(), pattern.indptr.copy()),
+                             shape=pattern.shape)
 
     def _friction_matrix(self) -> sp.csc_matrix:
         lay, mu = self.layout, self.friction_coefficient
@@ -211,7 +273,6 @@ class CentroidalQpBuilder:
         contact = np.asarray(contact, dtype=bool)
         if contact.shape != (n, ix.N_FEET):
             raise MpcError(f"contact schedule has shape {contact.shape}, expected {(n, ix.N_FEET)}")
-        ra, ca, rb, cb, rvx, cvx, rvu, cvu = self._idx
         vx = lin.foot_vel_x.reshape(n, FOOT_VEL_ROWS, NX)
         vu = lin.foot_vel_u.reshape(n, FOOT_VEL_ROWS, NU)
         check_pattern("dynamics A", lin.A, self.patterns.A)
@@ -219,12 +280,7 @@ class CentroidalQpBuilder:
         check_pattern("foot velocity Jacobian (x)", vx, self.patterns.foot_vel_x)
         check_pattern("foot velocity Jacobian (u)", vu, self.patterns.foot_vel_u)
 
-        eye = np.ones((n, NX))
-        dyn = np.concatenate([-lin.A[:, ra, ca], -lin.B[:, rb, cb], eye], axis=1).ravel()
-        fv = np.concatenate([vx[:, rvx, cvx], vu[:, rvu, cvu]], axis=1).ravel()
-        coo_data = np.concatenate([np.ones(NX), dyn, fv])
-        A = self._eq_pattern.copy()
-        A.data = coo_data[self._eq_perm]
+        A = self._equality_matrix(lin, vx, vu)
 
         v_affine = (lin.foot_vel.reshape(n, FOOT_VEL_ROWS)
                     - np.einsum("kij,kj->ki", vx, lin.x_lin)
@@ -235,7 +291,6 @@ class CentroidalQpBuilder:
 
         lb = np.full(lay.n_variables, -np.inf)
         ub = np.full(lay.n_variables, np.inf)
-        u_idx = lay.u_indices()
         # Swing feet: |f| <= a tolerance far below any contact force, not exactly zero, so a
         # bound row never turns into an equality when a foot lifts off: OSQP refactorises its
         # KKT system whenever a row changes between equality and inequality.
@@ -244,17 +299,16 @@ class CentroidalQpBuilder:
                           self.swing_force_tolerance_n)
         force_ub = np.stack([ft_max, ft_max, fz_max], axis=2).reshape(n, 12)
         force_lb = np.stack([-ft_max, -ft_max, np.zeros_like(fz_max)], axis=2).reshape(n, 12)
-        lb[u_idx[:, ix.FORCES]] = force_lb
-        ub[u_idx[:, ix.FORCES]] = force_ub
-        lb[u_idx[:, ix.JOINT_VEL]] = -self.max_joint_velocity_radps
-        ub[u_idx[:, ix.JOINT_VEL]] = self.max_joint_velocity_radps
+        lb[self._force_idx] = force_lb
+        ub[self._force_idx] = force_ub
+        lb[self._qd_idx] = -self.max_joint_velocity_radps
+        ub[self._qd_idx] = self.max_joint_velocity_radps
         # Joint ranges on x1..xN, widened to what is reachable from x0 at the velocity limit:
         # a measured angle outside its range must not make the QP infeasible.
-        x_idx = lay.x_indices()[1:]
         reach = np.arange(1, n + 1)[:, None] * self.stage_dt_s * self.max_joint_velocity_radps
         q0 = np.asarray(x_measured, dtype=float)[ix.JOINTS]
-        lb[x_idx[:, ix.JOINTS]] = np.minimum(self.joint_lower_rad, q0 + reach)
-        ub[x_idx[:, ix.JOINTS]] = np.maximum(self.joint_upper_rad, q0 - reach)
+        lb[self._q_idx] = np.minimum(self.joint_lower_rad, q0 + reach)
+        ub[self._q_idx] = np.maximum(self.joint_upper_rad, q0 - reach)
 
         z_ref = lay.stack(x_ref, u_ref)
         pz_ref = self._P @ z_ref

@@ -108,6 +108,9 @@ class MpcConfig:
         project_foot_velocities: chip-native only: eliminate the joint velocities through the
             foot-velocity equalities (True, OCS2's projection) or keep both, the rows as
             equality rows (False; the variant measured in docs/chip-native-formulation.md).
+        gather_qp_values: hard formulation: write each tick's equality values into the fixed
+            pattern with one gather (True), or the earlier fill that copies the pattern every
+            tick (False; the same QP bit for bit, kept for `quadmpc bench loop`'s baseline).
     """
 
     horizon: int = 25
@@ -125,6 +128,7 @@ class MpcConfig:
     linearization: str = "shooting"
     soft_contact: SoftContactSettings = field(default_factory=SoftContactSettings)
     project_foot_velocities: bool = True
+    gather_qp_values: bool = True
 
     def __post_init__(self) -> None:
         if self.formulation not in FORMULATIONS:
@@ -219,6 +223,7 @@ class MpcController:
                 joint_lower_rad=_effective_limit(robot.joint_lower_rad),
                 joint_upper_rad=_effective_limit(robot.joint_upper_rad),
                 joint_velocity_weight=self._joint_velocity_weight(),
+                gather_values=config.gather_qp_values,
             )
         self._set_up = False
         self._prev: Plan | None = None

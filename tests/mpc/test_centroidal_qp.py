@@ -147,3 +147,68 @@ def test_objective_constant_makes_the_objective_the_tracking_cost(captured):
     tracking = 0.5 * (z - z_ref) @ (qp.P @ (z - z_ref))
     assert qp.objective(z) + qp.metadata["objective_constant"] == pytest.approx(tracking, rel=1e-9)
     assert tracking >= 0.0
+
+
+def _random_builder_inputs(horizon: int, seed: int):
+    """Random stage patterns and a linearisation that respects them (independent of the loop)."""
+    from mpc.centroidal_qp import StageLinearization, StagePatterns
+
+    rng = np.random.default_rng(seed)
+    nx, nu = ix.N_STATE, ix.N_INPUT
+    masks = StagePatterns(A=(rng.random((nx, nx)) < 0.3) | np.eye(nx, dtype=bool),
+                          B=rng.random((nx, nu)) < 0.3, foot_vel_x=rng.random((12, nx)) < 0.3,
+                          foot_vel_u=rng.random((12, nu)) < 0.3)
+    lin = StageLinearization(
+        A=rng.normal(size=(horizon, nx, nx)) * masks.A, B=rng.normal(size=(horizon, nx, nu)) * masks.B,
+        c=rng.normal(size=(horizon, nx)), foot_vel=rng.normal(size=(horizon, 4, 3)),
+        foot_vel_x=(rng.normal(size=(horizon, 12, nx)) * masks.foot_vel_x).reshape(horizon, 4, 3, nx),
+        foot_vel_u=(rng.normal(size=(horizon, 12, nu)) * masks.foot_vel_u).reshape(horizon, 4, 3, nu),
+        x_lin=rng.normal(size=(horizon, nx)), u_lin=rng.normal(size=(horizon, nu)))
+    return masks, lin, rng
+
+
+def _dense_equality_matrix(lin, horizon: int) -> np.ndarray:
+    """[I 0 ...; -A_k -B_k I (stage k+1); V^x_k V^u_k] written out densely, stage by stage."""
+    layout = StageLayout(horizon)
+    nx = ix.N_STATE
+    dense = np.zeros((layout.n_eq, layout.n_variables))
+    dense[:nx, :nx] = np.eye(nx)
+    for k in range(horizon):
+        rows = slice(nx + nx * k, 2 * nx + nx * k)
+        dense[rows, layout.x_start(k):layout.x_start(k) + nx] = -lin.A[k]
+        dense[rows, layout.u_start(k):layout.u_start(k) + ix.N_INPUT] = -lin.B[k]
+        dense[rows, layout.x_start(k + 1):layout.x_start(k + 1) + nx] = np.eye(nx)
+        fv = slice(nx + nx * horizon + 12 * k, nx + nx * horizon + 12 * (k + 1))
+        dense[fv, layout.x_start(k):layout.x_start(k) + nx] = lin.foot_vel_x[k].reshape(12, nx)
+        dense[fv, layout.u_start(k):layout.u_start(k) + ix.N_INPUT] = lin.foot_vel_u[k].reshape(12, -1)
+    return dense
+
+
+@pytest.mark.parametrize("gather_values", [True, False])
+def test_equality_matrix_is_the_stage_blocks_written_out(gather_values):
+    """Both fills give exactly the dense stage-by-stage matrix, tick after tick, and a later
+    tick's build leaves an earlier QP's values alone (the gather writes a fresh data array)."""
+    from mpc.centroidal_qp import CentroidalQpBuilder, CostWeights
+
+    n = 4
+    masks, lin, rng = _random_builder_inputs(n, seed=3)
+    builder = CentroidalQpBuilder(
+        layout=StageLayout(n), patterns=masks, weights=CostWeights(), stage_dt_s=0.02,
+        friction_coefficient=0.5, max_normal_force_n=600.0, max_joint_velocity_radps=7.5,
+        joint_lower_rad=np.full(12, -1.0), joint_upper_rad=np.full(12, 1.0),
+        joint_velocity_weight=np.eye(12), gather_values=gather_values)
+    args = dict(contact=np.ones((n, 4), bool), foot_vel_ref_world_mps=np.zeros((n, 4, 3)),
+                x_ref=np.zeros((n + 1, ix.N_STATE)), u_ref=np.zeros((n, ix.N_INPUT)))
+    first = builder.build(rng.normal(size=ix.N_STATE), lin, **args)
+    first_dense = first.A.toarray()
+    np.testing.assert_array_equal(first_dense, _dense_equality_matrix(lin, n))
+    _, lin2, _ = _random_builder_inputs(n, seed=4)
+    lin2 = type(lin2)(**{**lin2.__dict__, "A": lin2.A * masks.A, "B": lin2.B * masks.B,
+                         "foot_vel_x": (lin2.foot_vel_x.reshape(n, 12, -1) * masks.foot_vel_x
+                                        ).reshape(n, 4, 3, -1),
+                         "foot_vel_u": (lin2.foot_vel_u.reshape(n, 12, -1) * masks.foot_vel_u
+                                        ).reshape(n, 4, 3, -1)})
+    second = builder.build(rng.normal(size=ix.N_STATE), lin2, **args)
+    np.testing.assert_array_equal(second.A.toarray(), _dense_equality_matrix(lin2, n))
+    np.testing.assert_array_equal(first.A.toarray(), first_dense)
+    assert second.A.has_sorted_indices and np.array_equal(second.A.indptr, first.A.indptr)
