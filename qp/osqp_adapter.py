@@ -29,6 +29,7 @@ _STATUS = {
 
 
 EQUILIBRATIONS = ("setup", "every_update")
+RESULT_RESIDUALS = ("stacked", "qp")
 OSQP_DEFAULT_SIGMA = 1e-6  # OSQP's default sigma, which the settings leave at OSQP's default
 
 
@@ -47,7 +48,9 @@ class OsqpSettings:
         own Ruiz scaling at every update on rows the adapter normalised per tick (kept for
         side-by-side benchmarks, `quadmpc bench loop --baseline`);
       * a fixed rho without adaptive rho: no KKT refactorisation inside a solve;
-      * max_iter bounds the solve time; a capped solve is still usable by the controller.
+      * max_iter bounds the solve time; a capped solve is still usable by the controller;
+      * the result's residuals from the stacked arrays the adapter already holds
+        (`result_residuals="stacked"`), or from the QP's blocks ("qp", the earlier path).
     """
 
     eps_abs: float = 1e-3
@@ -63,6 +66,7 @@ class OsqpSettings:
     normalize_rows: bool = True  # adapter: constraint rows scaled to unit infinity norm
     variable_scaling: bool = True  # adapter: z = D z_s with D = qp.variable_scale() when given
     equilibration: str = "setup"  # adapter: "setup" (fixed, computed once) or "every_update" (OSQP's)
+    result_residuals: str = "stacked"  # adapter: "stacked" (two products with C) or "qp" (per block)
 
     def __post_init__(self) -> None:
         if self.eps_abs < 0 or self.eps_rel < 0:
@@ -75,6 +79,9 @@ class OsqpSettings:
             raise SolverError(f"OSQP check_termination must be >= 0, got {self.check_termination}")
         if self.scaling < 0:
             raise SolverError(f"OSQP scaling must be >= 0, got {self.scaling}")
+        if self.result_residuals not in RESULT_RESIDUALS:
+            raise SolverError(f"OSQP result_residuals {self.result_residuals!r}: expected one of "
+                              f"{RESULT_RESIDUALS}")
         if self.equilibration not in EQUILIBRATIONS:
             raise SolverError(f"OSQP equilibration {self.equilibration!r}: expected one of "
                               f"{EQUILIBRATIONS}")
@@ -107,6 +114,7 @@ class OsqpSolver:
         time_limit_s = s.pop("time_limit_s")
         s.pop("normalize_rows")
         s.pop("variable_scaling")
+        s.pop("result_residuals")
         if s.pop("equilibration") == "setup":
             # the adapter's fixed equilibration replaces OSQP's; its cost scale c enters as
             # rho / c and sigma / c, the same ADMM iterates as OSQP's scaled cost c P, c q
@@ -192,16 +200,23 @@ class OsqpSolver:
                 solve_time_s=wall_s, primal_residual=float("nan"), dual_residual=float("nan"),
                 objective=float("nan"), extras={"osqp_status": res.info.status},
             )
-        y = self._stacked.y_from_solver(np.array(res.y, dtype=float))
+        y_s = np.array(res.y, dtype=float)
+        y = self._stacked.y_from_solver(y_s)
         y_eq, y_ineq, y_bound = self._stacked.split_duals(y, qp)
+        if self.settings.result_residuals == "stacked":
+            primal, dual, objective = self._stacked.solution_residuals(np.asarray(res.x, float), y_s, qp)
+        else:
+            primal = qp.primal_residual(x)
+            dual = dual_residual(qp, x, y_eq, y_ineq, y_bound)
+            objective = qp.objective(x)
         return SolverResult(
             x=x,
             status=status,
             iterations=int(res.info.iter),
             solve_time_s=wall_s,
-            primal_residual=qp.primal_residual(x),
-            dual_residual=dual_residual(qp, x, y_eq, y_ineq, y_bound),
-            objective=qp.objective(x),
+            primal_residual=primal,
+            dual_residual=dual,
+            objective=objective,
             y_eq=y_eq,
             y_ineq=y_ineq,
             extras={"osqp_status": res.info.status, "osqp_solve_time_s": res.info.solve_time,

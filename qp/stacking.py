@@ -146,6 +146,7 @@ class StackedQP:
     _scale_G: np.ndarray = None
     _q_scale: np.ndarray = None  # D
     _last_P_data: np.ndarray = None
+    _C_transposed: sp.csr_matrix = None  # C's arrays read as CSR: C' sharing C.data
 
     @classmethod
     def from_qp(cls, qp: QP, variable_scale: np.ndarray | None = None,
@@ -349,6 +350,31 @@ class StackedQP:
         np.multiply(qp.lb[self.bounded], e[m_eq + m_in:], out=self.l[m_eq + m_in:])
         np.multiply(qp.ub[self.bounded], e[m_eq + m_in:], out=self.u[m_eq + m_in:])
         np.multiply(qp.q, self._q_scale, out=self.q)
+
+    def solution_residuals(self, x_s: np.ndarray, y_s: np.ndarray, qp: QP
+                           ) -> tuple[float, float, float]:
+        """(primal residual, dual residual, objective) of the solver's (x_s, y_s), in the QP's units.
+
+        The same quantities as `QP.primal_residual`, `qp.residuals.dual_residual` and
+        `QP.objective` of the unscaled solution, from two products with the stacked matrix that
+        the solver already holds: C z = E^-1 C_s x_s (rows [A; G; I_b]) and
+        A'y_eq + G'y_ineq + y_bound = C'y = D^-1 C_s' y_s.
+        The QP must be the one last loaded.
+        """
+        if self._C_transposed is None or not np.shares_memory(self._C_transposed.data, self.C.data):
+            C = self.C  # a CSC matrix's arrays read as CSR are its transpose
+            self._C_transposed = sp.csr_matrix((C.data, C.indices, C.indptr),
+                                               shape=(C.shape[1], C.shape[0]), copy=False)
+        m_eq, m_in = qp.n_eq, qp.n_ineq
+        x = x_s * self.col_scale
+        cz = (self.C @ x_s) / self.row_scale
+        primal = max(float(np.max(np.abs(cz[:m_eq] - qp.b), initial=0.0)),
+                     float(np.max(cz[m_eq:m_eq + m_in] - qp.h, initial=0.0)),
+                     float(np.max(qp.lb - x, initial=0.0)), float(np.max(x - qp.ub, initial=0.0)))
+        px = qp.P @ x
+        r = px + qp.q + (self._C_transposed @ y_s) / self.col_scale
+        objective = float(0.5 * x @ px + qp.q @ x)
+        return primal, float(np.max(np.abs(r), initial=0.0)), objective
 
     def split_duals(self, y: np.ndarray, qp: QP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(y_eq, y_ineq, y_bound over all variables) from the stacked dual vector."""

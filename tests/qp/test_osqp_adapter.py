@@ -237,3 +237,34 @@ def test_equilibration_setting_is_validated():
         OsqpSettings(equilibration="sometimes")
     with pytest.raises(SolverError, match="scaling must be >= 0"):
         OsqpSettings(scaling=-1)
+    with pytest.raises(SolverError, match="result_residuals 'maybe'"):
+        OsqpSettings(result_residuals="maybe")
+
+
+def _dense_residuals(qp: QP, x: np.ndarray, y_eq, y_ineq, y_bound) -> tuple[float, float, float]:
+    """Primal and dual residuals and objective from the dense blocks, written out directly."""
+    P, A, G = qp.P.toarray(), qp.A.toarray(), qp.G.toarray()
+    primal = max(np.max(np.abs(A @ x - qp.b), initial=0.0), np.max(G @ x - qp.h, initial=0.0),
+                 np.max(qp.lb - x, initial=0.0), np.max(x - qp.ub, initial=0.0))
+    dual = np.max(np.abs(P @ x + qp.q + A.T @ y_eq + G.T @ y_ineq + y_bound))
+    return primal, dual, 0.5 * x @ P @ x + qp.q @ x
+
+
+@pytest.mark.parametrize("residuals", ["stacked", "qp"])
+@pytest.mark.parametrize("equilibration", ["setup", "every_update"])
+def test_result_residuals_are_the_qps_own(stage_qps, residuals, equilibration):
+    """Both ways of computing the result's residuals give the dense formulas' values on a loose,
+    capped solve (residuals far from zero), after an update too."""
+    factory = stage_qps(3)
+    (qp1, _), (qp2, _) = factory.qp(), factory.qp(drift=0.05)
+    s = OsqpSolver(OsqpSettings(max_iter=7, result_residuals=residuals,
+                                equilibration=equilibration))
+    s.setup(qp1)
+    s.solve()
+    s.update(qp2)
+    r = s.solve()
+    primal, dual, objective = _dense_residuals(qp2, r.x, r.y_eq, r.y_ineq, r.extras["y_bound"])
+    assert primal > 1e-3 and dual > 1e-3  # a capped solve: the comparison is not of zeros
+    assert r.primal_residual == pytest.approx(primal, rel=1e-9)
+    assert r.dual_residual == pytest.approx(dual, rel=1e-9)
+    assert r.objective == pytest.approx(objective, rel=1e-9)
