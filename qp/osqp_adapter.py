@@ -49,6 +49,9 @@ class OsqpSettings:
         side-by-side benchmarks, `quadmpc bench loop --baseline`);
       * a fixed rho without adaptive rho: no KKT refactorisation inside a solve;
       * max_iter bounds the solve time; a capped solve is still usable by the controller;
+      * the termination test every 10 iterations (OSQP's default, 25, runs a solve that has
+        converged at 15 on to 25; a test costs about as much as an iteration, so testing every
+        iteration is slower again; docs/osqp-settings.md);
       * the result's residuals from the stacked arrays the adapter already holds
         (`result_residuals="stacked"`), or from the QP's blocks ("qp", the earlier path).
     """
@@ -61,7 +64,7 @@ class OsqpSettings:
     adaptive_rho: bool = False
     scaling: int = 10
     rho: float = 0.003
-    check_termination: int = 25
+    check_termination: int = 10
     time_limit_s: float = 0.0  # 0: none
     normalize_rows: bool = True  # adapter: constraint rows scaled to unit infinity norm
     variable_scaling: bool = True  # adapter: z = D z_s with D = qp.variable_scale() when given
