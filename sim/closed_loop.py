@@ -213,6 +213,8 @@ class ClosedLoop:
             [PushDisturbance(config.pushes, self._base_body)] if config.pushes else [])
         self.physics_hooks += list(physics_hooks)
         self.low_level = LowLevelController(robot, self.model, config.gains, config.torque_limit_nm)
+        if config.compiled_low_level:
+            self.low_level.load_compiled()  # before the run, not in its first tick
         self._foot_body_ids = foot_body_ids(self.model, robot.foot_site_ids)
         self._yaw_unwrapped = 0.0
         self._tick = 0

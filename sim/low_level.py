@@ -171,6 +171,16 @@ class LowLevelController:
                       np.ascontiguousarray(qd_ref_radps, dtype=float),
                       np.ascontiguousarray(forces_world_n, dtype=float), stance, feet)
 
+    def load_compiled(self) -> None:
+        """Load (or compile) the per-step torque law now, on a scratch state: numba does it at
+        the first call, ~0.3 s, which would otherwise fall into the loop's first tick."""
+        scratch = mujoco.MjData(self.model)
+        n_joints, n_feet = self.robot.n_joints, self.robot.n_feet
+        self.prepare_tick(np.zeros((1, n_joints)), np.zeros((1, n_joints)),
+                          np.zeros((1, n_feet, FORCE_DIM)), np.zeros((1, n_feet), dtype=bool))
+        self.apply_step(scratch, 0)
+        self._tick = None
+
     def apply_step(self, data: mujoco.MjData, step: int) -> np.ndarray:
         """`apply` for physics step `step` of the prepared tick (same torques bit for bit); returns
         the torques (a buffer overwritten by the next call)."""

@@ -341,3 +341,15 @@ def test_without_the_force_feedforward_it_sags_more(robot, standing_with_forces)
     sag_ff = -standing_with_forces.height_error_m
     sag_pd = -pd_only.height_error_m
     assert sag_pd > sag_ff + 0.01, (pd_only, standing_with_forces)
+
+
+def test_loading_the_compiled_law_touches_no_state(robot):
+    """`load_compiled` runs on a scratch state: the simulation's MjData keeps its controls and the
+    controller holds no tick afterwards."""
+    ctl = _controller(robot)
+    data = mujoco.MjData(robot.mj_model)
+    data.ctrl[:] = 1.5
+    ctl.load_compiled()
+    np.testing.assert_array_equal(data.ctrl, 1.5)
+    with pytest.raises(SimInputError, match="apply_step called before prepare_tick"):
+        ctl.apply_step(data, 0)
