@@ -86,12 +86,13 @@ _RING = np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi 
 
 
 def _plane_residual(points_xy: np.ndarray, heights: np.ndarray) -> np.ndarray:
-    """Max |residual| of a least-squares plane z = a + b x + c y, per leading index.
+    """Max |residual| of a least-squares plane z = a + b x + c y, per leading index of the
+    heights, all sampled at the same points.
 
-    points_xy (..., S, 2), heights (..., S) -> (...,)."""
-    design = np.concatenate([np.ones(points_xy.shape[:-1] + (1,)), points_xy], axis=-1)
-    sol = np.einsum("...ij,...j->...i", np.linalg.pinv(design), heights)
-    return np.max(np.abs(np.einsum("...ij,...j->...i", design, sol) - heights), axis=-1)
+    points_xy (S, 2), heights (..., S) -> (...,)."""
+    design = np.concatenate([np.ones((points_xy.shape[0], 1)), points_xy], axis=1)  # (S, 3)
+    sol = heights @ np.linalg.pinv(design).T  # (..., 3): one pseudo-inverse for every sample set
+    return np.max(np.abs(sol @ design.T - heights), axis=-1)
 
 
 def _steppable(query: HeightQuery, centres_xy: np.ndarray, cfg: TerrainPerception) -> np.ndarray:
@@ -99,7 +100,7 @@ def _steppable(query: HeightQuery, centres_xy: np.ndarray, cfg: TerrainPerceptio
     offsets = np.concatenate([np.zeros((1, 2)), cfg.foot_reach_m * _RING])  # (9, 2) local
     pts = centres_xy[..., None, :] + offsets
     h, _ = query.heights(pts)
-    return _plane_residual(offsets * np.ones(pts.shape), h) <= cfg.max_plane_residual_m
+    return _plane_residual(offsets, h) <= cfg.max_plane_residual_m
 
 
 def _candidates(cfg: TerrainPerception) -> np.ndarray:

@@ -341,8 +341,9 @@ class SceneHeightQuery:
         h = np.empty(flat.shape[0])
         normals = np.zeros((flat.shape[0], 3))
         pnt = np.array([0.0, 0.0, RAY_ORIGIN_HEIGHT_M])
-        for k, (x, y) in enumerate(flat):
-            pnt[0], pnt[1] = x, y
+        for k, (x, y) in enumerate(flat.tolist()):  # Python floats: no array per point
+            pnt[0] = x
+            pnt[1] = y
             dist = mujoco.mj_ray(self.model, self.data, pnt, self._down, self._group, 1, -1,
                                  self._geom, self._normal)
             if dist < 0:

@@ -103,3 +103,20 @@ def test_perception_settings_are_checked():
         TerrainPerception(path_samples=0)
     with pytest.raises(MpcError, match="foot_reach_m"):
         TerrainPerception(foot_reach_m=-0.01)
+
+
+def test_plane_residual_matches_a_least_squares_fit_per_sample_set():
+    """One pseudo-inverse for all sample sets gives each set's own least-squares plane residual
+    (np.linalg.lstsq per set as the reference), and zero on an exact plane."""
+    from mpc.terrain import _plane_residual
+
+    rng = np.random.default_rng(7)
+    points = rng.normal(size=(9, 2))
+    heights = rng.normal(size=(4, 3, 9))
+    got = _plane_residual(points, heights)
+    design = np.concatenate([np.ones((9, 1)), points], axis=1)
+    for idx in np.ndindex(4, 3):
+        coef = np.linalg.lstsq(design, heights[idx], rcond=None)[0]
+        assert got[idx] == pytest.approx(np.max(np.abs(design @ coef - heights[idx])), rel=1e-12)
+    plane = 0.3 + points @ np.array([0.1, -0.2])
+    assert _plane_residual(points, plane[None]) == pytest.approx([0.0], abs=1e-14)
