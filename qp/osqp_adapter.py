@@ -46,7 +46,7 @@ class OsqpSettings:
         (`equilibration="setup"`), so an update only writes scaled values into OSQP's arrays and
         refactorises; `equilibration="every_update"` is the earlier path, where OSQP re-runs its
         own Ruiz scaling at every update on rows the adapter normalised per tick (kept for
-        side-by-side benchmarks, `quadmpc bench loop --baseline`);
+        side-by-side benchmarks, `quadmpc bench solver --qp-solvers`'s osqp-baseline);
       * a fixed rho without adaptive rho: no KKT refactorisation inside a solve;
       * max_iter bounds the solve time; a capped solve is still usable by the controller;
       * the termination test every 10 iterations (OSQP's default, 25, runs a solve that has

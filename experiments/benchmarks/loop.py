@@ -5,13 +5,22 @@ baseline path) measured side by side in one process.
 Each repeat runs the default walk (trot at 0.5 m/s) once per path, alternating which path goes
 first, so both see the same machine load; the figures are medians over the repeats and the
 ratios baseline / current are medians of the per-repeat ratios. The paths differ only in how
-the work is done, not in the controller:
-    current   the defaults: OSQP equilibrated once at setup (`OsqpSettings.equilibration =
-              "setup"`), the compiled joint-controller step (`LoopConfig.compiled_low_level`)
-    baseline  OSQP re-equilibrating at every update on rows the adapter normalises per tick
-              ("every_update") and the NumPy joint-controller step at every physics step
-The baseline joint-controller path gives the same torques bit for bit; the OSQP paths differ in
-the scaling OSQP iterates on (speed errors are printed beside the times).
+the work is done, not in the controller (`LoopPath`):
+    current   the defaults: OSQP equilibrated once at setup, its termination tested every 10
+              iterations, the result's residuals from the adapter's stacked matrix
+              (`OsqpSettings.result_residuals = "stacked"`), each tick's equality values
+              gathered into the fixed pattern (`MpcConfig.gather_qp_values`), the compiled
+              joint-controller step
+    baseline  the loop before the OSQP-loop work of issue 12: termination tested every 25
+              iterations (OSQP's default), residuals from the QP's blocks ("qp"), the pattern
+              copied and filled block by block every tick; the same equilibration and compiled
+              joint controller
+The QP builds give the same QP bit for bit and the residuals the same values; the termination
+interval changes OSQP's iterates (speed errors are printed beside the times). What both paths
+share (the terrain queries' loop, the compiled law loaded before the run) is not in the ratios.
+The earlier path of the first part of issue 12 (OSQP re-equilibrating at every update, NumPy
+joint controller) stays selectable through `OsqpSettings.equilibration = "every_update"` and
+`LoopConfig.compiled_low_level = False`.
 
 Recording is on unless --no-record, so the logging cost is part of the measurement. Besides the
 wall-clock real-time factor, the CPU real-time factor (simulated seconds per CPU second of the
@@ -22,11 +31,13 @@ estimate of what an idle machine would do. Prints a table and writes JSON.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 PHASES = ("measure", "linearize", "build", "solve", "simulate", "log")
 PATHS = ("baseline", "current")
+BASELINE_CHECK_TERMINATION = 25  # OSQP's default, the loop's before issue 12's OSQP-loop part
 RATIO_KEYS = ("tick_p50_ms", "tick_p99_ms", "solve_p50_ms", "simulate_p50_ms", "loop_p50_ms")
 
 
@@ -47,21 +58,29 @@ class _CpuClock:
         self.end = time.process_time()
 
 
-def path_settings(path: str, solver: str, formulation: str) -> tuple[Any, bool]:
-    """(solver settings, compiled_low_level) of a path."""
-    from dataclasses import replace
+@dataclass(frozen=True)
+class LoopPath:
+    """What a path sets: the solver's settings and the loop's and controller's switches."""
 
+    solver_settings: Any
+    compiled_low_level: bool = True
+    gather_qp_values: bool = True
+
+
+def path_settings(path: str, solver: str, formulation: str) -> LoopPath:
+    """The settings of a path (see the module docstring)."""
     from experiments.runs.solver_settings import neuro_settings, osqp_settings
 
     if path not in PATHS:
         raise ValueError(f"path {path!r}: expected one of {PATHS}")
-    if solver == "osqp":
-        settings = osqp_settings(formulation=formulation)
-        if path == "baseline":
-            settings = replace(settings, equilibration="every_update")
-    else:
-        settings = neuro_settings(solver, formulation=formulation)
-    return settings, path == "current"
+    if solver != "osqp":
+        return LoopPath(neuro_settings(solver, formulation=formulation),
+                        gather_qp_values=path == "current")
+    settings = osqp_settings(formulation=formulation)
+    if path == "current":
+        return LoopPath(settings)
+    return LoopPath(replace(settings, check_termination=BASELINE_CHECK_TERMINATION,
+                            result_residuals="qp"), gather_qp_values=False)
 
 
 def _one_run(horizon: int, duration_s: float, solver: str, path: str, out_dir: Path, record: bool,
@@ -73,11 +92,13 @@ def _one_run(horizon: int, duration_s: float, solver: str, path: str, out_dir: P
     from sim.closed_loop import LoopConfig
     from sim.metrics import WALL_PREFIX, percentiles
 
-    settings, compiled = path_settings(path, solver, formulation)
+    setup = path_settings(path, solver, formulation)
     clock = _CpuClock()
-    config = WalkConfig(mpc=MpcConfig(horizon=horizon, formulation=formulation),
-                        loop=LoopConfig(duration_s=duration_s, compiled_low_level=compiled),
-                        solver=solver, solver_settings=settings,
+    config = WalkConfig(mpc=MpcConfig(horizon=horizon, formulation=formulation,
+                                      gather_qp_values=setup.gather_qp_values),
+                        loop=LoopConfig(duration_s=duration_s,
+                                        compiled_low_level=setup.compiled_low_level),
+                        solver=solver, solver_settings=setup.solver_settings,
                         output_dir=out_dir / f"N{horizon}-{path}", record=record, progress=False,
                         name=f"bench-loop-N{horizon}-{path}")
     result = run_walk(config, extra_hooks=(clock,))
@@ -124,6 +145,8 @@ def summarize_side_by_side(runs: list[dict[str, Any]]) -> dict[str, Any]:
             ratios[key] = float(np.median([_figures(b)[key] / _figures(c)[key] for b, c in pairs]))
         for key in ("real_time_factor", "cpu_real_time_factor"):  # current / baseline
             ratios[key] = float(np.median([_figures(c)[key] / _figures(b)[key] for b, c in pairs]))
+        ratios["mean_speed_error"] = float(np.median(  # current / baseline (the walk itself)
+            [c["mean_speed_error_mps"] / b["mean_speed_error_mps"] for b, c in pairs]))
     return {"medians": medians, "ratios": ratios}
 
 
@@ -151,7 +174,7 @@ def bench_loop(horizons: list[int], duration_s: float, solver: str, out_dir: Pat
 
 def format_table(report: dict[str, Any]) -> str:
     head = (f"{'N':>4} {'path':>9} " + " ".join(f"{p[:8]:>13}" for p in PHASES)
-            + f" {'tick p50/p99':>13} {'RTF':>5} {'cpuRTF':>6} {'speed err':>9} fell")
+            + f" {'tick p50/p99':>13} {'RTF':>5} {'cpuRTF':>6} {'iter p50/p99':>12} {'speed err':>9} fell")
     lines = [f"closed-loop tick breakdown, solver {report['solver']} ({report['formulation']}), ms "
              f"p50/p99, {report['repeats']} side-by-side repeat(s), the last run of each path shown; "
              f"RTF and ratios are medians over the repeats", head]
@@ -164,6 +187,7 @@ def format_table(report: dict[str, Any]) -> str:
             lines.append(f"{row['horizon']:>4} {path:>9} {cells} "
                          f"{m['tick_p50_ms']:6.2f}/{m['tick_p99_ms']:<6.2f} "
                          f"{m['real_time_factor']:5.2f} {m['cpu_real_time_factor']:6.2f} "
+                         f"{r['iterations']['p50']:6.0f}/{r['iterations']['p99']:<5.0f} "
                          f"{r['mean_speed_error_mps']:9.5f} {r['fell']}")
         if row["ratios"]:
             q = row["ratios"]
@@ -171,5 +195,6 @@ def format_table(report: dict[str, Any]) -> str:
                          f"{q['tick_p50_ms']:.2f}x, p99 {q['tick_p99_ms']:.2f}x, solve p50 "
                          f"{q['solve_p50_ms']:.2f}x, simulate p50 {q['simulate_p50_ms']:.2f}x, "
                          f"loop p50 {q['loop_p50_ms']:.2f}x; current/baseline: RTF "
-                         f"{q['real_time_factor']:.2f}x, CPU RTF {q['cpu_real_time_factor']:.2f}x")
+                         f"{q['real_time_factor']:.2f}x, CPU RTF {q['cpu_real_time_factor']:.2f}x, "
+                         f"speed error {100 * (q['mean_speed_error'] - 1):+.2f} %")
     return "\n".join(lines)

@@ -1,6 +1,6 @@
 """`quadmpc bench loop` end to end on a short run: both paths run side by side, the JSON's phases
 add up to the loop's own per-tick wall times, the ratios are those of the runs' figures, and the
-baseline path (every-update OSQP scaling, NumPy joint controller) is the one it claims to be."""
+baseline path (the loop before the OSQP-loop work) is the one it claims to be."""
 
 from __future__ import annotations
 
@@ -31,6 +31,8 @@ def test_bench_loop_writes_consistent_json(tmp_path, capsys):
     ratio = row["ratios"]
     assert ratio["tick_p50_ms"] == pytest.approx(base["tick_ms"]["p50"] / cur["tick_ms"]["p50"])
     assert ratio["real_time_factor"] == pytest.approx(cur["real_time_factor"] / base["real_time_factor"])
+    assert ratio["mean_speed_error"] == pytest.approx(cur["mean_speed_error_mps"]
+                                                      / base["mean_speed_error_mps"])
     assert report["provenance"]["packages"]["osqp"]
     out = capsys.readouterr().out
     assert "tick breakdown" in out and "baseline/current" in out
@@ -39,14 +41,18 @@ def test_bench_loop_writes_consistent_json(tmp_path, capsys):
 def test_paths_differ_only_in_how_the_work_is_done():
     from dataclasses import replace
 
-    current, compiled = path_settings("current", "osqp", "hard")
-    baseline, reference = path_settings("baseline", "osqp", "hard")
-    assert compiled and not reference
-    assert current.equilibration == "setup" and baseline.equilibration == "every_update"
-    assert replace(baseline, equilibration="setup") == current
+    current = path_settings("current", "osqp", "hard")
+    baseline = path_settings("baseline", "osqp", "hard")
+    assert current.compiled_low_level and baseline.compiled_low_level
+    assert current.gather_qp_values and not baseline.gather_qp_values
+    cur, base = current.solver_settings, baseline.solver_settings
+    assert (cur.check_termination, base.check_termination) == (10, 25)
+    assert (cur.result_residuals, base.result_residuals) == ("stacked", "qp")
+    assert cur.equilibration == base.equilibration == "setup"
+    assert replace(base, check_termination=10, result_residuals="stacked") == cur
     with pytest.raises(ValueError, match="path 'fast'"):
         path_settings("fast", "osqp", "hard")
-    assert np.isfinite(current.rho)
+    assert np.isfinite(cur.rho)
 
 
 @pytest.mark.parametrize("argv, message", [
