@@ -203,8 +203,10 @@ class CentroidalQpBuilder:
         buf[off_vx:off_vu] = vx.reshape(-1)
         buf[off_vu:one] = vu.reshape(-1)
         pattern = self._eq_pattern
-        return sp.csc_matrix((buf[self._eq_gather], pattern.indices.copy(), pattern.indptr.copy()),
-                             shape=pattern.shape)
+        A = sp.csc_matrix((buf[self._eq_gather], pattern.indices.copy(), pattern.indptr.copy()),
+                          shape=pattern.shape)
+        A.has_sorted_indices = True  # the pattern's order: spares every reader a scan
+        return A
 
     def _friction_matrix(self) -> sp.csc_matrix:
         lay, mu = self.layout, self.friction_coefficient

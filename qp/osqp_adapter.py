@@ -195,7 +195,8 @@ class OsqpSolver:
             return failed_result(qp, f"OSQP raised: {exc}", time.perf_counter() - t0)
         wall_s = time.perf_counter() - t0
         status = _STATUS.get(osqp.SolverStatus(res.info.status_val), SolveStatus.FAILED)
-        x = self._stacked.x_from_solver(np.array(res.x, dtype=float))
+        x_s = np.array(res.x, dtype=float)
+        x = self._stacked.x_from_solver(x_s)
         if not np.all(np.isfinite(x)) or status in (SolveStatus.PRIMAL_INFEASIBLE,
                                                    SolveStatus.DUAL_INFEASIBLE):
             return SolverResult(
@@ -207,7 +208,7 @@ class OsqpSolver:
         y = self._stacked.y_from_solver(y_s)
         y_eq, y_ineq, y_bound = self._stacked.split_duals(y, qp)
         if self.settings.result_residuals == "stacked":
-            primal, dual, objective = self._stacked.solution_residuals(np.asarray(res.x, float), y_s, qp)
+            primal, dual, objective = self._stacked.solution_residuals(x_s, y_s, qp)
         else:
             primal = qp.primal_residual(x)
             dual = dual_residual(qp, x, y_eq, y_ineq, y_bound)

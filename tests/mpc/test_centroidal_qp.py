@@ -211,4 +211,8 @@ def test_equality_matrix_is_the_stage_blocks_written_out(gather_values):
     second = builder.build(rng.normal(size=ix.N_STATE), lin2, **args)
     np.testing.assert_array_equal(second.A.toarray(), _dense_equality_matrix(lin2, n))
     np.testing.assert_array_equal(first.A.toarray(), first_dense)
-    assert second.A.has_sorted_indices and np.array_equal(second.A.indptr, first.A.indptr)
+    A = second.A
+    assert np.array_equal(A.indptr, first.A.indptr)
+    for j in range(A.shape[1]):  # the flag the builder sets is true: rows ascend in every column
+        assert np.all(np.diff(A.indices[A.indptr[j]:A.indptr[j + 1]]) > 0)
+    assert A.has_sorted_indices
