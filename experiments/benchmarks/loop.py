@@ -7,17 +7,18 @@ first, so both see the same machine load; the figures are medians over the repea
 ratios baseline / current are medians of the per-repeat ratios. The paths differ only in how
 the work is done, not in the controller (`LoopPath`):
     current   the defaults: OSQP equilibrated once at setup, its termination tested every 10
-              iterations, the result's residuals from the adapter's stacked matrix
-              (`OsqpSettings.result_residuals = "stacked"`), each tick's equality values
-              gathered into the fixed pattern (`MpcConfig.gather_qp_values`), the compiled
-              joint-controller step
+              iterations, at most 30 of them on the hard QPs, the result's residuals from the
+              adapter's stacked matrix (`OsqpSettings.result_residuals = "stacked"`), each
+              tick's equality values gathered into the fixed pattern
+              (`MpcConfig.gather_qp_values`), the compiled joint-controller step
     baseline  the loop before the OSQP-loop work of issue 12: termination tested every 25
-              iterations (OSQP's default), residuals from the QP's blocks ("qp"), the pattern
-              copied and filled block by block every tick; the same equilibration and compiled
-              joint controller
+              iterations (OSQP's default), at most 50, residuals from the QP's blocks ("qp"),
+              the pattern copied and filled block by block every tick; the same equilibration
+              and compiled joint controller
 The QP builds give the same QP bit for bit and the residuals the same values; the termination
-interval changes OSQP's iterates (speed errors are printed beside the times). What both paths
-share (the terrain queries' loop, the compiled law loaded before the run) is not in the ratios.
+interval and the cap change OSQP's iterates (speed errors are printed beside the times). What
+both paths share (the terrain queries' loop, the compiled law loaded before the run) is not in
+the ratios.
 The earlier path of the first part of issue 12 (OSQP re-equilibrating at every update, NumPy
 joint controller) stays selectable through `OsqpSettings.equilibration = "every_update"` and
 `LoopConfig.compiled_low_level = False`.
@@ -38,6 +39,7 @@ from typing import Any
 PHASES = ("measure", "linearize", "build", "solve", "simulate", "log")
 PATHS = ("baseline", "current")
 BASELINE_CHECK_TERMINATION = 25  # OSQP's default, the loop's before issue 12's OSQP-loop part
+BASELINE_MAX_ITER = 50  # the hard QPs' cap before it
 RATIO_KEYS = ("tick_p50_ms", "tick_p99_ms", "solve_p50_ms", "simulate_p50_ms", "loop_p50_ms")
 
 
@@ -80,6 +82,7 @@ def path_settings(path: str, solver: str, formulation: str) -> LoopPath:
     if path == "current":
         return LoopPath(settings)
     return LoopPath(replace(settings, check_termination=BASELINE_CHECK_TERMINATION,
+                            max_iter=max(settings.max_iter, BASELINE_MAX_ITER),
                             result_residuals="qp"), gather_qp_values=False)
 
 

@@ -14,6 +14,10 @@ from typing import Any
 # equality-only chip-native QPs rho = 1 converges in p50 25 / p99 50 iterations where 0.003
 # needs p50 1550 (docs/chip-native-formulation.md).
 OSQP_RHO = {"hard": 0.003, "chip_native": 1.0}
+# OSQP's iteration cap per formulation: 30 on the hard QPs walks the default trot as 50 did, with
+# the p99 solve at 30 iterations (docs/osqp-settings.md); the chip-native QPs keep the 50 they
+# were measured with (docs/chip-native-formulation.md).
+OSQP_MAX_ITER = {"hard": 30, "chip_native": 50}
 
 
 def osqp_settings(eps: float | None = None, max_iter: int | None = None,
@@ -22,11 +26,10 @@ def osqp_settings(eps: float | None = None, max_iter: int | None = None,
     overridden if given."""
     from qp.osqp_adapter import OsqpSettings
 
-    settings = OsqpSettings(rho=OSQP_RHO[formulation])
+    settings = OsqpSettings(rho=OSQP_RHO[formulation],
+                            max_iter=OSQP_MAX_ITER[formulation] if max_iter is None else max_iter)
     if eps is not None:
         settings = replace(settings, eps_abs=eps, eps_rel=eps)
-    if max_iter is not None:
-        settings = replace(settings, max_iter=max_iter)
     return settings
 
 
