@@ -133,14 +133,24 @@ class StageLayout:
     def u_start(self, k: int) -> int:
         return self.stage_size * k + NX
 
+    def _cached(self, key: str, make) -> np.ndarray:
+        """An index array computed once per layout (read-only: every caller shares it)."""
+        value = self.__dict__.get(key)
+        if value is None:
+            value = make()
+            value.flags.writeable = False
+            object.__setattr__(self, key, value)  # not a field: equality and hash ignore it
+        return value
+
     def x_indices(self) -> np.ndarray:
-        """(N+1, 24) variable indices of the states."""
-        return self.stage_size * np.arange(self.horizon + 1)[:, None] + np.arange(NX)[None, :]
+        """(N+1, 24) variable indices of the states (read-only)."""
+        return self._cached("_x_indices", lambda: self.stage_size * np.arange(self.horizon + 1)[:, None]
+                            + np.arange(NX)[None, :])
 
     def u_indices(self) -> np.ndarray:
-        """(N, n_input) variable indices of the inputs."""
-        return (self.stage_size * np.arange(self.horizon)[:, None] + NX
-                + np.arange(self.n_input)[None, :])
+        """(N, n_input) variable indices of the inputs (read-only)."""
+        return self._cached("_u_indices", lambda: self.stage_size * np.arange(self.horizon)[:, None]
+                            + NX + np.arange(self.n_input)[None, :])
 
     def split(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """States (N+1, 24) and inputs (N, 24) of a stacked plan."""
