@@ -348,10 +348,8 @@ class MpcController:
                                           np.array([x_measured[ix.YAW]]), off, self.height_query,
                                           cfg.terrain)
         base_height_m = x_measured[ix.BASE_POS][2] - ground_now[0]
-        footholds = np.array([
-            raibert_footholds(hips[i:i + 1], command.velocity_world_mps(yaw[i]), v_meas,
-                              gait.stance_duration_s, base_height_m, cfg.swing)[0]
-            for i in range(ix.N_FEET)])
+        footholds = raibert_footholds(hips, command.velocity_world_mps(yaw).T, v_meas,
+                                      gait.stance_duration_s, base_height_m, cfg.swing)
         footholds = place_footholds(footholds[:, :2], self.height_query, cfg.swing.ground_height_m,
                                     cfg.terrain)
 

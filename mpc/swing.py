@@ -108,8 +108,11 @@ def raibert_footholds(
     base_height_m: float,
     config: SwingConfig,
 ) -> np.ndarray:
-    """Footholds (4, 3) on flat ground from the hips' predicted positions at touchdown (4, 2 or 3)."""
-    v_cmd = np.asarray(velocity_command_world_mps, dtype=float)[:2]
+    """Footholds (4, 3) on flat ground from the hips' predicted positions at touchdown (4, 2 or 3).
+
+    The commanded velocity is (2,) for every foot or (4, 2), one per foot (the command at each
+    foot's own touchdown heading)."""
+    v_cmd = np.asarray(velocity_command_world_mps, dtype=float)[..., :2]
     v_meas = np.asarray(velocity_measured_world_mps, dtype=float)[:2]
     nominal = np.asarray(hip_at_touchdown_world_m, dtype=float)[:, :2]
     shift = 0.5 * stance_duration_s * v_cmd + config.capture_point_gain * np.sqrt(

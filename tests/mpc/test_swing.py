@@ -48,3 +48,19 @@ def test_foothold_step_is_clipped():
     cfg = SwingConfig(max_step_m=0.1)
     fh = raibert_footholds(hips, np.array([3.0, 0.0]), np.array([3.0, 0.0]), 0.35, 0.55, cfg)
     np.testing.assert_allclose(np.linalg.norm(fh[:, :2], axis=1), 0.1)
+
+
+def test_per_foot_commands_give_each_foot_its_own_shift():
+    """A (4, 2) command: each foot shifts by half a stance of its own command plus the capture
+    point term, as four single-foot calls with that foot's command do (closed form)."""
+    hips = np.array([[0.3, 0.2], [0.3, -0.2], [-0.3, 0.2], [-0.3, -0.2]])
+    cfg = SwingConfig(capture_point_gain=1.0, max_step_m=10.0)
+    v_cmd = np.array([[0.5, 0.0], [0.4, 0.1], [0.3, -0.1], [0.0, 0.2]])
+    v_meas = np.array([0.6, 0.1])
+    fh = raibert_footholds(hips, v_cmd, v_meas, 0.35, 0.55, cfg)
+    k = np.sqrt(0.55 / 9.81)
+    expected = hips + 0.5 * 0.35 * v_cmd + k * (v_meas - v_cmd)
+    np.testing.assert_allclose(fh[:, :2], expected, atol=1e-12)
+    for foot in range(4):
+        one = raibert_footholds(hips[foot:foot + 1], v_cmd[foot], v_meas, 0.35, 0.55, cfg)
+        np.testing.assert_array_equal(one[0], fh[foot])
