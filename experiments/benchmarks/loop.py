@@ -2,9 +2,12 @@
 the real-time factor, for several horizons, with the current loop and the earlier one (the
 baseline path) measured side by side in one process.
 
-Each repeat runs the default walk (trot at 0.5 m/s) once per path, alternating which path goes
-first, so both see the same machine load; the figures are medians over the repeats and the
-ratios baseline / current are medians of the per-repeat ratios. The paths differ only in how
+Each repeat runs the default walk (trot at 0.5 m/s) once per path. Without recording the two
+paths' loops are stepped in turn in one process, one tick each (the order swapped every tick),
+so every tick of one path is timed beside a tick of the other under the same machine load (on a
+shared machine whole runs minutes apart differ by up to a third); with recording, whole runs
+alternate, which path goes first swapped every repeat. The figures are medians over the repeats
+and the ratios baseline / current are medians of the per-repeat ratios. The paths differ only in how
 the work is done, not in the controller (`LoopPath`):
     current   the defaults: OSQP equilibrated once at setup, its termination tested every 10
               iterations, at most 30 of them on the hard QPs, the result's residuals from the
@@ -24,9 +27,11 @@ joint controller) stays selectable through `OsqpSettings.equilibration = "every_
 `LoopConfig.compiled_low_level = False`.
 
 Recording is on unless --no-record, so the logging cost is part of the measurement. Besides the
-wall-clock real-time factor, the CPU real-time factor (simulated seconds per CPU second of the
-process over the ticks after the first) is reported: on a shared machine it is the closer
-estimate of what an idle machine would do. Prints a table and writes JSON.
+wall-clock real-time factor, the CPU real-time factor is reported (simulated seconds per CPU
+second: of the process over the ticks after the first for whole runs, of the path's own `step`
+calls when interleaved): on a shared machine it is the closer estimate of what an idle machine
+would do. Interleaved, both real-time factors count the path's `step` calls only (the set-up of
+the scene and the model before the first tick is outside). Prints a table and writes JSON.
 """
 
 from __future__ import annotations
@@ -86,43 +91,106 @@ def path_settings(path: str, solver: str, formulation: str) -> LoopPath:
                             result_residuals="qp"), gather_qp_values=False)
 
 
-def _one_run(horizon: int, duration_s: float, solver: str, path: str, out_dir: Path, record: bool,
-             formulation: str) -> dict[str, Any]:
-    import numpy as np
-
-    from experiments.runs.walk import WalkConfig, run_walk
+def _walk_config(horizon: int, duration_s: float, solver: str, path: str, out_dir: Path,
+                 record: bool, formulation: str) -> Any:
+    from experiments.runs.walk import WalkConfig
     from mpc.controller import MpcConfig
     from sim.closed_loop import LoopConfig
-    from sim.metrics import WALL_PREFIX, percentiles
 
     setup = path_settings(path, solver, formulation)
-    clock = _CpuClock()
-    config = WalkConfig(mpc=MpcConfig(horizon=horizon, formulation=formulation,
-                                      gather_qp_values=setup.gather_qp_values),
-                        loop=LoopConfig(duration_s=duration_s,
-                                        compiled_low_level=setup.compiled_low_level),
-                        solver=solver, solver_settings=setup.solver_settings,
-                        output_dir=out_dir / f"N{horizon}-{path}", record=record, progress=False,
-                        name=f"bench-loop-N{horizon}-{path}")
-    result = run_walk(config, extra_hooks=(clock,))
-    ticks = result.outcome.series
+    return WalkConfig(mpc=MpcConfig(horizon=horizon, formulation=formulation,
+                                    gather_qp_values=setup.gather_qp_values),
+                      loop=LoopConfig(duration_s=duration_s,
+                                      compiled_low_level=setup.compiled_low_level),
+                      solver=solver, solver_settings=setup.solver_settings,
+                      output_dir=out_dir / f"N{horizon}-{path}", record=record, progress=False,
+                      name=f"bench-loop-N{horizon}-{path}")
+
+
+def _run_figures(horizon: int, path: str, ticks: Any, summary: dict[str, Any], wall_s: float,
+                 cpu_s: float, sim_s: float) -> dict[str, Any]:
+    """One run's entry of the report from its tick series and summary; the real-time factors
+    are sim_s over wall_s and cpu_s."""
+    import numpy as np
+
+    from sim.metrics import WALL_PREFIX, percentiles
+
     wall = {p: np.nan_to_num(ticks.column(WALL_PREFIX + p), nan=0.0) for p in PHASES}
     phases = {p: percentiles(1e3 * wall[p]) for p in PHASES}
     total = sum(wall[p] for p in PHASES) if len(ticks) else np.zeros(0)
-    log = wall["log"]
-    cpu_s = (clock.end - clock.first) if clock.first is not None and clock.end is not None else 0.0
-    sim_s = max(clock.ticks - 1, 0) / config.loop.mpc_rate_hz
-    s = result.summary
     variables = int(ticks.column("qp_variables")[0]) if len(ticks) else None
     return {
         "horizon": horizon, "path": path, "variables": variables,
-        "ticks": len(ticks), "fell": s["fell"], "phases_ms": phases, "tick_ms": s["tick_time_ms"],
-        "loop_iteration_ms": percentiles(1e3 * total), "iterations": s["iterations"],
-        "real_time_factor": s["real_time_factor"],
+        "ticks": len(ticks), "fell": summary["fell"], "phases_ms": phases,
+        "tick_ms": summary["tick_time_ms"], "loop_iteration_ms": percentiles(1e3 * total),
+        "iterations": summary["iterations"],
+        "real_time_factor": sim_s / wall_s if wall_s > 0 else float("nan"),
         "cpu_real_time_factor": sim_s / cpu_s if cpu_s > 0 else float("nan"),
-        "logging_share_of_tick": float(np.median(log / np.maximum(total, 1e-12))),
-        "mean_speed_error_mps": s["mean_speed_error_mps"],
+        "logging_share_of_tick": float(np.median(wall["log"] / np.maximum(total, 1e-12))),
+        "mean_speed_error_mps": summary["mean_speed_error_mps"],
     }
+
+
+def _one_run(horizon: int, duration_s: float, solver: str, path: str, out_dir: Path, record: bool,
+             formulation: str) -> dict[str, Any]:
+    """One whole run of a path (`run_walk`, with its recording when asked): the wall-clock RTF is
+    the run's own, the CPU RTF the process's CPU time over the ticks after the first."""
+    from experiments.runs.walk import run_walk
+
+    config = _walk_config(horizon, duration_s, solver, path, out_dir, record, formulation)
+    clock = _CpuClock()
+    result = run_walk(config, extra_hooks=(clock,))
+    cpu_s = (clock.end - clock.first) if clock.first is not None and clock.end is not None else 0.0
+    sim_s = max(clock.ticks - 1, 0) / config.loop.mpc_rate_hz
+    run = _run_figures(horizon, path, result.outcome.series, result.summary,
+                       result.outcome.wall_time_s, cpu_s, sim_s)
+    run["real_time_factor"] = result.summary["real_time_factor"]
+    return run
+
+
+def _interleaved_runs(horizon: int, duration_s: float, solver: str, paths: tuple[str, ...],
+                      out_dir: Path, formulation: str) -> list[dict[str, Any]]:
+    """The paths' loops stepped in turn, one tick each (the order swapped every tick), in one
+    thread: every tick of one path is timed next to a tick of the other, under the same machine
+    load. No recording. The RTFs are the simulated time over the summed wall (and thread CPU)
+    time of the path's own `step` calls."""
+    from experiments.runs.walk import build_components, build_scene_for
+    from mpc.centroidal_state import state_from_mujoco
+    from sim.closed_loop import ClosedLoop
+    from sim.metrics import summarize
+
+    loops, configs = {}, {}
+    for path in paths:
+        config = _walk_config(horizon, duration_s, solver, path, out_dir, False, formulation)
+        robot, scene = build_scene_for(config)
+        robot, _, _, controller = build_components(config, robot, scene)
+        loops[path] = ClosedLoop(robot, controller, state_from_mujoco, config.loop, config.command,
+                                 (), scene=scene)
+        loops[path].reset()
+        configs[path] = config
+    wall_s = dict.fromkeys(paths, 0.0)
+    cpu_s = dict.fromkeys(paths, 0.0)
+    active, tick = list(paths), 0
+    while active:
+        for path in (active if tick % 2 == 0 else active[::-1]):
+            t0, c0 = time.perf_counter(), time.thread_time()
+            record = loops[path].step()
+            wall_s[path] += time.perf_counter() - t0
+            cpu_s[path] += time.thread_time() - c0
+            if record is None:
+                active.remove(path)
+        tick += 1
+    runs = []
+    for path in paths:
+        config, outcome = configs[path], loops[path].finish()
+        summary = summarize(outcome.series, outcome,
+                            window_ticks=max(1, round(config.mpc.gait.period_s
+                                                      * config.loop.mpc_rate_hz)),
+                            mpc_rate_hz=config.loop.mpc_rate_hz,
+                            friction_coefficient=config.mpc.friction_coefficient)
+        runs.append(_run_figures(horizon, path, outcome.series, summary, wall_s[path],
+                                 cpu_s[path], outcome.sim_time_s))
+    return runs
 
 
 def _figures(run: dict[str, Any]) -> dict[str, float]:
@@ -160,27 +228,34 @@ def bench_loop(horizons: list[int], duration_s: float, solver: str, out_dir: Pat
     from experiments.runs.provenance import provenance
 
     paths = PATHS if baseline else ("current",)
+    interleaved = not record
     rows = []
     for n in horizons:
         runs = []
         for rep in range(repeats):
             order = paths if rep % 2 == 0 else tuple(reversed(paths))
-            for path in order:
-                run = _one_run(n, duration_s, solver, path, out_dir, record, formulation)
+            if interleaved:
+                batch = _interleaved_runs(n, duration_s, solver, order, out_dir, formulation)
+            else:
+                batch = [_one_run(n, duration_s, solver, path, out_dir, record, formulation)
+                         for path in order]
+            for run in batch:
                 run["repeat"] = rep
                 runs.append(run)
         rows.append({"horizon": n, "runs": runs, **summarize_side_by_side(runs)})
     return {"benchmark": "loop", "solver": solver, "formulation": formulation,
             "duration_s": duration_s, "record": record, "repeats": repeats, "paths": list(paths),
-            "rows": rows, "provenance": provenance(0)}
+            "interleaved": interleaved, "rows": rows, "provenance": provenance(0)}
 
 
 def format_table(report: dict[str, Any]) -> str:
     head = (f"{'N':>4} {'path':>9} " + " ".join(f"{p[:8]:>13}" for p in PHASES)
             + f" {'tick p50/p99':>13} {'RTF':>5} {'cpuRTF':>6} {'iter p50/p99':>12} {'speed err':>9} fell")
+    mode = ("the paths' ticks interleaved one by one" if report.get("interleaved")
+            else "whole runs alternating")
     lines = [f"closed-loop tick breakdown, solver {report['solver']} ({report['formulation']}), ms "
-             f"p50/p99, {report['repeats']} side-by-side repeat(s), the last run of each path shown; "
-             f"RTF and ratios are medians over the repeats", head]
+             f"p50/p99, {report['repeats']} side-by-side repeat(s) ({mode}), the last run of each "
+             f"path shown; RTF and ratios are medians over the repeats", head]
     for row in report["rows"]:
         for path in report["paths"]:
             r = [x for x in row["runs"] if x["path"] == path][-1]

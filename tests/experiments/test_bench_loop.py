@@ -64,3 +64,23 @@ def test_paths_differ_only_in_how_the_work_is_done():
 def test_bench_loop_rejects_bad_input(tmp_path, capsys, argv, message):
     assert main(["bench", "loop", *argv, "--out", str(tmp_path)]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_interleaved_ticks_change_nothing_of_the_walks(tmp_path):
+    """Without recording the paths' ticks are interleaved in one process; each path's walk is
+    still the one a run of its own gives (lockstep, deterministic), bit for bit."""
+    from experiments.benchmarks.loop import _walk_config
+    from experiments.runs.walk import run_walk
+
+    assert main(["bench", "loop", "--horizons", "10", "--duration", "0.6", "--repeats", "1",
+                 "--no-record", "--out", str(tmp_path / "bench")]) == 0
+    report = json.loads((tmp_path / "bench" / "bench_loop.json").read_text())
+    assert report["interleaved"] and not report["record"]
+    (row,) = report["rows"]
+    for run in row["runs"]:
+        assert run["ticks"] == 30 and not run["fell"]
+        assert 0 < run["real_time_factor"] and 0 < run["cpu_real_time_factor"]
+        alone = run_walk(_walk_config(10, 0.6, "osqp", run["path"], tmp_path / "alone", False,
+                                      "hard"))
+        assert run["mean_speed_error_mps"] == alone.summary["mean_speed_error_mps"]
+        assert run["iterations"] == alone.summary["iterations"]
