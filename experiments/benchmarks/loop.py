@@ -3,12 +3,12 @@ the real-time factor, for several horizons, with the current loop and the earlie
 baseline path) measured side by side in one process.
 
 Each repeat runs the default walk (trot at 0.5 m/s) once per path. Without recording the two
-paths' loops are stepped in turn in one process, one tick each (the order swapped every tick),
-so every tick of one path is timed beside a tick of the other under the same machine load (on a
-shared machine whole runs minutes apart differ by up to a third); with recording, whole runs
-alternate, which path goes first swapped every repeat. The figures are medians over the repeats
-and the ratios baseline / current are medians of the per-repeat ratios. The paths differ only in how
-the work is done, not in the controller (`LoopPath`):
+paths' loops are stepped in turn in one process, in blocks of `INTERLEAVE_TICKS` ticks (the order
+swapped every block), so each path is timed within a second of the other under the same machine
+load (on a shared machine whole runs a few seconds apart differed by up to a third); with
+recording, whole runs alternate, which path goes first swapped every repeat. The figures are
+medians over the repeats and the ratios baseline / current are medians of the per-repeat
+ratios. The paths differ only in how the work is done, not in the controller (`LoopPath`):
     current   the defaults: OSQP equilibrated once at setup, its termination tested every 10
               iterations, at most 30 of them on the hard QPs, the result's residuals from the
               adapter's stacked matrix (`OsqpSettings.result_residuals = "stacked"`), each
@@ -45,6 +45,11 @@ PHASES = ("measure", "linearize", "build", "solve", "simulate", "log")
 PATHS = ("baseline", "current")
 BASELINE_CHECK_TERMINATION = 25  # OSQP's default, the loop's before issue 12's OSQP-loop part
 BASELINE_MAX_ITER = 50  # the hard QPs' cap before it
+# Interleaved runs alternate in blocks of this many ticks (2 s simulated, about 1 s of wall time
+# here): close enough in time to share the machine's load, long enough that the first, cache-cold
+# tick after a switch (measured: tick by tick, every phase ran ~1.5x slower) stays under 1 % of
+# the ticks, below the p99.
+INTERLEAVE_TICKS = 100
 RATIO_KEYS = ("tick_p50_ms", "tick_p99_ms", "solve_p50_ms", "simulate_p50_ms", "loop_p50_ms")
 
 
@@ -150,9 +155,9 @@ def _one_run(horizon: int, duration_s: float, solver: str, path: str, out_dir: P
 
 def _interleaved_runs(horizon: int, duration_s: float, solver: str, paths: tuple[str, ...],
                       out_dir: Path, formulation: str) -> list[dict[str, Any]]:
-    """The paths' loops stepped in turn, one tick each (the order swapped every tick), in one
-    thread: every tick of one path is timed next to a tick of the other, under the same machine
-    load. No recording. The RTFs are the simulated time over the summed wall (and thread CPU)
+    """The paths' loops stepped in turn, `INTERLEAVE_TICKS` ticks each (the order swapped every
+    block), in one thread: each path's ticks are timed within a second of the other's, under the
+    same machine load. No recording. The RTFs are the simulated time over the summed wall (and thread CPU)
     time of the path's own `step` calls."""
     from experiments.runs.walk import build_components, build_scene_for
     from mpc.centroidal_state import state_from_mujoco
@@ -170,16 +175,18 @@ def _interleaved_runs(horizon: int, duration_s: float, solver: str, paths: tuple
         configs[path] = config
     wall_s = dict.fromkeys(paths, 0.0)
     cpu_s = dict.fromkeys(paths, 0.0)
-    active, tick = list(paths), 0
+    active, block = list(paths), 0
     while active:
-        for path in (active if tick % 2 == 0 else active[::-1]):
-            t0, c0 = time.perf_counter(), time.thread_time()
-            record = loops[path].step()
-            wall_s[path] += time.perf_counter() - t0
-            cpu_s[path] += time.thread_time() - c0
-            if record is None:
-                active.remove(path)
-        tick += 1
+        for path in (active if block % 2 == 0 else active[::-1]):
+            for _ in range(INTERLEAVE_TICKS):
+                t0, c0 = time.perf_counter(), time.thread_time()
+                record = loops[path].step()
+                wall_s[path] += time.perf_counter() - t0
+                cpu_s[path] += time.thread_time() - c0
+                if record is None:
+                    active.remove(path)
+                    break
+        block += 1
     runs = []
     for path in paths:
         config, outcome = configs[path], loops[path].finish()

@@ -66,12 +66,15 @@ def test_bench_loop_rejects_bad_input(tmp_path, capsys, argv, message):
     assert message in capsys.readouterr().err
 
 
-def test_interleaved_ticks_change_nothing_of_the_walks(tmp_path):
-    """Without recording the paths' ticks are interleaved in one process; each path's walk is
-    still the one a run of its own gives (lockstep, deterministic), bit for bit."""
+def test_interleaved_ticks_change_nothing_of_the_walks(tmp_path, monkeypatch):
+    """Without recording the paths' ticks are interleaved in one process (blocks of 10 ticks
+    here); each path's walk is still the one a run of its own gives (lockstep, deterministic),
+    bit for bit."""
+    import experiments.benchmarks.loop as bench
     from experiments.benchmarks.loop import _walk_config
     from experiments.runs.walk import run_walk
 
+    monkeypatch.setattr(bench, "INTERLEAVE_TICKS", 10)  # 30 ticks: three blocks per path
     assert main(["bench", "loop", "--horizons", "10", "--duration", "0.6", "--repeats", "1",
                  "--no-record", "--out", str(tmp_path / "bench")]) == 0
     report = json.loads((tmp_path / "bench" / "bench_loop.json").read_text())
