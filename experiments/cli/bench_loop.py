@@ -25,7 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="measure the current path only (no side-by-side baseline)")
     parser.add_argument("--out", type=Path, default=Path("runs/bench_loop"),
                         help="folder for bench_loop.json and the runs' outputs")
-    parser.add_argument("--no-record", action="store_true", help="measure without the recorder")
+    parser.add_argument("--no-record", action="store_true",
+                        help="measure without the recorder (the two paths then run interleaved in "
+                             "one process, 100 ticks at a time, under the same machine load)")
 
 
 def run(args: argparse.Namespace) -> int:
