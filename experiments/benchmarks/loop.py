@@ -258,7 +258,7 @@ def bench_loop(horizons: list[int], duration_s: float, solver: str, out_dir: Pat
 def format_table(report: dict[str, Any]) -> str:
     head = (f"{'N':>4} {'path':>9} " + " ".join(f"{p[:8]:>13}" for p in PHASES)
             + f" {'tick p50/p99':>13} {'RTF':>5} {'cpuRTF':>6} {'iter p50/p99':>12} {'speed err':>9} fell")
-    mode = ("the paths' ticks interleaved one by one" if report.get("interleaved")
+    mode = (f"the paths interleaved {INTERLEAVE_TICKS} ticks at a time" if report.get("interleaved")
             else "whole runs alternating")
     lines = [f"closed-loop tick breakdown, solver {report['solver']} ({report['formulation']}), ms "
              f"p50/p99, {report['repeats']} side-by-side repeat(s) ({mode}), the last run of each "
