@@ -29,9 +29,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import mujoco
+import numba
 import numpy as np
 
 from robots.loader import Robot
+from sim import mujoco_c
 from sim.exceptions import SimConfigError
 
 TERRAIN_GEOM_GROUP = 0  # the height query sees world geoms of this group only (robot: 1 and 2)
@@ -320,7 +322,8 @@ class SceneHeightQuery:
     """The controller's view of the ground: vertical rays cast into the compiled scene
     (`mujoco.mj_ray`), hitting only world geoms of the terrain group. Implements
     `mpc.terrain.HeightQuery`. It holds its own MjData, so it reads nothing of the simulation's
-    state. A ray that hits nothing (off the generated ground) reports `fallback_height_m`."""
+    state. A ray that hits nothing (off the generated ground) reports `fallback_height_m`. The
+    rays of one query are cast in one compiled loop (`_cast_down`)."""
 
     def __init__(self, mj_model: mujoco.MjModel, fallback_height_m: float = 0.0) -> None:
         self.model = mj_model
@@ -332,29 +335,51 @@ class SceneHeightQuery:
         self._down = np.array([0.0, 0.0, -1.0])
         self._geom = np.zeros(1, dtype=np.int32)
         self._normal = np.zeros(3)
+        self._pnt = np.zeros(3)
         self.misses = 0
         self.rays = 0
+        self.heights(np.zeros((0, 2)))  # load the compiled ray loop now, not in the first tick
 
     def heights(self, xy_world_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         xy = np.asarray(xy_world_m, dtype=float)
-        flat = xy.reshape(-1, 2)
+        flat = np.ascontiguousarray(xy.reshape(-1, 2))
         h = np.empty(flat.shape[0])
-        normals = np.zeros((flat.shape[0], 3))
-        pnt = np.array([0.0, 0.0, RAY_ORIGIN_HEIGHT_M])
-        for k, (x, y) in enumerate(flat.tolist()):  # Python floats: no array per point
-            pnt[0] = x
-            pnt[1] = y
-            dist = mujoco.mj_ray(self.model, self.data, pnt, self._down, self._group, 1, -1,
-                                 self._geom, self._normal)
-            if dist < 0:
-                self.misses += 1
-                h[k] = self.fallback_height_m
-                normals[k, 2] = 1.0
-            else:
-                h[k] = RAY_ORIGIN_HEIGHT_M - dist
-                normals[k] = self._normal
+        normals = np.empty((flat.shape[0], 3))
+        self.misses += _cast_down(self.model._address, self.data._address, flat,
+                                  RAY_ORIGIN_HEIGHT_M, self._group, self.fallback_height_m, h,
+                                  normals, self._geom, self._pnt, self._down, self._normal)
         self.rays += flat.shape[0]
         return h.reshape(xy.shape[:-1]), normals.reshape(xy.shape[:-1] + (3,))
+
+
+@numba.njit(cache=True)
+def _cast_down(model_address: int, data_address: int, xy: np.ndarray, origin_z_m: float,
+               group: np.ndarray, fallback_height_m: float, heights_m: np.ndarray,
+               normals: np.ndarray, geom: np.ndarray, pnt: np.ndarray, down: np.ndarray,
+               normal: np.ndarray) -> int:
+    """One downward `mj_ray` (static geoms of `group`, no body excluded) from (x, y, origin_z_m)
+    per row of xy (S, 2), into heights_m (S,) and normals (S, 3); a miss reports the fallback
+    height and +z. Returns the number of misses. One compiled loop calling MuJoCo's C function
+    (`sim.mujoco_c`): the same results as the bindings' `mj_ray`, without their per-call cost."""
+    misses = 0
+    pnt[2] = origin_z_m
+    for k in range(xy.shape[0]):
+        pnt[0] = xy[k, 0]
+        pnt[1] = xy[k, 1]
+        dist = mujoco_c.mj_ray(model_address, data_address, pnt.ctypes, down.ctypes, group.ctypes,
+                               np.uint8(1), np.int32(-1), geom.ctypes, normal.ctypes)
+        if dist < 0:
+            misses += 1
+            heights_m[k] = fallback_height_m
+            normals[k, 0] = 0.0
+            normals[k, 1] = 0.0
+            normals[k, 2] = 1.0
+        else:
+            heights_m[k] = origin_z_m - dist
+            normals[k, 0] = normal[0]
+            normals[k, 1] = normal[1]
+            normals[k, 2] = normal[2]
+    return misses
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,11 @@ import pytest
 from robots.loader import DEFAULT_MJCF_PATH, load_robot
 from sim.exceptions import SimConfigError
 from sim.terrain import (
+    RAY_ORIGIN_HEIGHT_M,
+    TERRAIN_GEOM_GROUP,
     TERRAIN_KINDS,
     RoughTerrain,
+    SceneHeightQuery,
     build_scene,
     check_scene_matches_robot,
     make_terrain,
@@ -48,6 +51,40 @@ def test_rays_into_the_scene_hit_the_terrain_height(robot, kind, params):
         angle = np.radians(params.get("angle_deg", 10.0))
         np.testing.assert_allclose(normals[on_ramp], np.tile([-np.sin(angle), 0, np.cos(angle)],
                                                              (on_ramp.sum(), 1)), atol=1e-9)
+
+
+def _heights_by_the_bindings(scene, xy, fallback_m):
+    """The reference: one `mujoco.mj_ray` per point through the Python bindings."""
+    data = mujoco.MjData(scene.mj_model)
+    mujoco.mj_kinematics(scene.mj_model, data)
+    group = np.zeros(6, dtype=np.uint8)
+    group[TERRAIN_GEOM_GROUP] = 1
+    geom, normal = np.zeros(1, dtype=np.int32), np.zeros(3)
+    h, normals, misses = np.empty(len(xy)), np.zeros((len(xy), 3)), 0
+    for k, (x, y) in enumerate(xy):
+        dist = mujoco.mj_ray(scene.mj_model, data, np.array([x, y, RAY_ORIGIN_HEIGHT_M]),
+                             np.array([0.0, 0.0, -1.0]), group, 1, -1, geom, normal)
+        if dist < 0:
+            h[k], normals[k, 2], misses = fallback_m, 1.0, misses + 1
+        else:
+            h[k], normals[k] = RAY_ORIGIN_HEIGHT_M - dist, normal
+    return h, normals, misses
+
+
+@pytest.mark.parametrize("kind, params", TERRAINS)
+def test_the_compiled_ray_loop_equals_the_bindings_mj_ray_bit_for_bit(robot, kind, params):
+    scene = build_scene(robot, make_terrain(kind, **params), seed=4)
+    rng = np.random.default_rng(1)
+    # beyond the generated ground too (the friction patch's tiles end: the rays miss)
+    xy = np.column_stack([rng.uniform(-15.0, 40.0, 300), rng.uniform(-25.0, 25.0, 300)])
+    query = SceneHeightQuery(scene.mj_model, fallback_height_m=-0.25)
+    h, normals = query.heights(xy.reshape(10, 30, 2))
+    h_ref, normals_ref, misses = _heights_by_the_bindings(scene, xy, -0.25)
+    assert h.shape == (10, 30) and normals.shape == (10, 30, 3)
+    assert np.array_equal(h.ravel(), h_ref) and np.array_equal(normals.reshape(-1, 3), normals_ref)
+    assert query.misses == misses and query.rays == len(xy)
+    if kind == "friction_patch":
+        assert misses > 0  # the miss branch is exercised
 
 
 def test_the_robot_file_is_only_read_and_the_scene_holds_the_robot(robot):
