@@ -13,6 +13,9 @@ one against the other.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+
 import numpy as np
 import pinocchio as pin
 
@@ -86,7 +89,8 @@ def _check(name: str, arr: np.ndarray, size: int) -> np.ndarray:
 
 
 def state_from_mujoco(
-    robot: Robot, qpos: np.ndarray, qvel: np.ndarray, yaw_hint: float | None = None
+    robot: Robot, qpos: np.ndarray, qvel: np.ndarray, yaw_hint: float | None = None,
+    pin_data: pin.Data | None = None,
 ) -> np.ndarray:
     """The centroidal state x (24,) of a MuJoCo state.
 
@@ -95,6 +99,8 @@ def state_from_mujoco(
         qpos: (nq,) MuJoCo [p_world, quat wxyz, q_j].
         qvel: (nv,) MuJoCo [v_world, omega_body, qd_j].
         yaw_hint: previous yaw [rad]; the returned yaw is unwrapped to within pi of it.
+        pin_data: a scratch `robot.pin_model.createData()` to reuse (a fresh one costs more than
+            the rest of the call); overwritten, and the state does not depend on what it held.
 
     Raises:
         CentroidalModelError: wrong shapes or a degenerate quaternion.
@@ -102,7 +108,7 @@ def state_from_mujoco(
     model = robot.pin_model
     qpos = _check("qpos", qpos, model.nq)
     qvel = _check("qvel", qvel, model.nv)
-    data = model.createData()
+    data = model.createData() if pin_data is None else pin_data
     pin.computeCentroidalMomentum(model, data, qpos_mj_to_q_pin(qpos), qvel_mj_to_v_pin(qpos, qvel))
     x = np.empty(N_STATE)
     x[MOMENTUM_LIN] = data.hg.linear / robot.total_mass_kg
@@ -114,6 +120,12 @@ def state_from_mujoco(
     x[EULER_ZYX] = euler
     x[JOINTS] = qpos[robot.mj_qpos_index]
     return x
+
+
+def state_reader(robot: Robot) -> Callable[..., np.ndarray]:
+    """`state_from_mujoco` bound to one Pinocchio workspace of `robot`, for a loop that reads
+    the state every tick: the same states bit for bit, without a fresh workspace per call."""
+    return functools.partial(state_from_mujoco, pin_data=robot.pin_model.createData())
 
 
 def qpos_from_state(robot: Robot, x: np.ndarray) -> np.ndarray:
@@ -171,5 +183,6 @@ __all__ = [
     "quat_wxyz_from_euler_zyx",
     "qvel_from_state",
     "state_from_mujoco",
+    "state_reader",
     "unwrap_yaw",
 ]

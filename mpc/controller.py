@@ -20,6 +20,7 @@ the failure; the loop never sees an exception from the solver.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -44,6 +45,7 @@ from mpc.terrain import (
     FlatGround,
     HeightQuery,
     TerrainPerception,
+    distinct_rows,
     ground_under_base,
     path_clearance_m,
     place_footholds,
@@ -177,6 +179,17 @@ class Plan:
     applied_new_solution: bool
     linearization: ChipNativeLinearization | None  # the chip-native QP's linearisation point
     timings_s: dict[str, float]
+
+
+@functools.lru_cache(maxsize=8)
+def _reference_samples(n_poses: int, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """(every pose index, the sampled ones: every `stride`-th and the last), fixed per horizon
+    (read only)."""
+    k = np.arange(n_poses)
+    samples = np.unique(np.append(k[::stride], k[-1]))
+    k.flags.writeable = False
+    samples.flags.writeable = False
+    return k, samples
 
 
 class MpcController:
@@ -388,10 +401,10 @@ class MpcController:
         (one query per distinct point)."""
         if not np.any(mask):
             return
-        unique, inverse = np.unique(points[mask][:, :2], axis=0, return_inverse=True)
+        unique, inverse = distinct_rows(points[mask][:, :2])
         h, normal = self.height_query.heights(unique)
         z = h + self.config.swing.ground_height_m / np.maximum(normal[:, 2], 1e-3)
-        points[mask, 2] = z[inverse.ravel()]
+        points[mask, 2] = z[inverse]
 
     def _swing_clearance(self, p_lo: np.ndarray, p_td: np.ndarray, swinging: np.ndarray
                          ) -> np.ndarray:
@@ -401,17 +414,16 @@ class MpcController:
         if not np.any(swinging):
             return clearance
         ends = np.concatenate([p_lo[..., :2], p_td[..., :2]], axis=-1)[swinging]  # (S, 4)
-        unique, inverse = np.unique(ends, axis=0, return_inverse=True)
+        unique, inverse = distinct_rows(ends)
         top = path_clearance_m(unique[:, :2], unique[:, 2:], self.height_query,
                                self.config.terrain.path_samples)
-        clearance[swinging] = top[inverse.ravel()] + self.config.swing.ground_height_m
+        clearance[swinging] = top[inverse] + self.config.swing.ground_height_m
         return clearance
 
     def _terrain_reference(self, xy: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Ground height and pitch under the reference poses, sampled every
         `terrain.reference_stride` stages and interpolated linearly in between."""
-        k = np.arange(len(yaw))
-        samples = np.unique(np.append(k[::self.config.terrain.reference_stride], k[-1]))
+        k, samples = _reference_samples(len(yaw), self.config.terrain.reference_stride)
         ground, pitch = ground_under_base(xy[samples], yaw[samples], self._nominal_foot_offsets_base,
                                           self.height_query, self.config.terrain)
         return np.interp(k, samples, ground), np.interp(k, samples, pitch)

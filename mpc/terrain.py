@@ -21,6 +21,7 @@ footholds at the foot radius, no clearance above the endpoints, zero height and 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -91,16 +92,43 @@ def _plane_residual(points_xy: np.ndarray, heights: np.ndarray) -> np.ndarray:
 
     points_xy (S, 2), heights (..., S) -> (...,)."""
     design = np.concatenate([np.ones((points_xy.shape[0], 1)), points_xy], axis=1)  # (S, 3)
-    sol = heights @ np.linalg.pinv(design).T  # (..., 3): one pseudo-inverse for every sample set
+    return _residual_of_fit(design, np.linalg.pinv(design).T, heights)
+
+
+def _residual_of_fit(design: np.ndarray, pinv_t: np.ndarray, heights: np.ndarray) -> np.ndarray:
+    """`_plane_residual` with the design (S, 3) and its pseudo-inverse transposed given."""
+    sol = heights @ pinv_t  # (..., 3): one pseudo-inverse for every sample set
     return np.max(np.abs(sol @ design.T - heights), axis=-1)
+
+
+@functools.lru_cache(maxsize=8)
+def _reach_fit(foot_reach_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(offsets (9, 2), plane design (9, 3), its pseudo-inverse transposed (3, 9)) of the
+    steppability test: the same for every query of a run, computed once per reach. Read only."""
+    offsets = np.concatenate([np.zeros((1, 2)), foot_reach_m * _RING])  # (9, 2) local
+    design = np.concatenate([np.ones((offsets.shape[0], 1)), offsets], axis=1)
+    pinv_t = np.linalg.pinv(design).T
+    for arr in (offsets, design, pinv_t):
+        arr.flags.writeable = False
+    return offsets, design, pinv_t
 
 
 def _steppable(query: HeightQuery, centres_xy: np.ndarray, cfg: TerrainPerception) -> np.ndarray:
     """(..., 2) candidate footholds -> (...,) True where the ground within reach is one plane."""
-    offsets = np.concatenate([np.zeros((1, 2)), cfg.foot_reach_m * _RING])  # (9, 2) local
+    offsets, design, pinv_t = _reach_fit(cfg.foot_reach_m)
     pts = centres_xy[..., None, :] + offsets
     h, _ = query.heights(pts)
-    return _plane_residual(offsets, h) <= cfg.max_plane_residual_m
+    return _residual_of_fit(design, pinv_t, h) <= cfg.max_plane_residual_m
+
+
+def distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distinct rows (U, C) in order of first appearance, inverse (R,)) of rows (R, C), with
+    distinct[inverse] == rows: queries once per distinct point. A dict of the rows' values:
+    a few rows cost a fraction of `np.unique(axis=0)`'s sort."""
+    index: dict[tuple[float, ...], int] = {}
+    inverse = [index.setdefault(row, len(index)) for row in map(tuple, rows.tolist())]
+    distinct = np.array(list(index), dtype=float).reshape(len(index), rows.shape[1])
+    return distinct, np.array(inverse, dtype=np.intp)
 
 
 def _candidates(cfg: TerrainPerception) -> np.ndarray:

@@ -160,7 +160,7 @@ def _interleaved_runs(horizon: int, duration_s: float, solver: str, paths: tuple
     same machine load. No recording. The RTFs are the simulated time over the summed wall (and thread CPU)
     time of the path's own `step` calls."""
     from experiments.runs.walk import build_components, build_scene_for
-    from mpc.centroidal_state import state_from_mujoco
+    from mpc.centroidal_state import state_reader
     from sim.closed_loop import ClosedLoop
     from sim.metrics import summarize
 
@@ -169,7 +169,7 @@ def _interleaved_runs(horizon: int, duration_s: float, solver: str, paths: tuple
         config = _walk_config(horizon, duration_s, solver, path, out_dir, False, formulation)
         robot, scene = build_scene_for(config)
         robot, _, _, controller = build_components(config, robot, scene)
-        loops[path] = ClosedLoop(robot, controller, state_from_mujoco, config.loop, config.command,
+        loops[path] = ClosedLoop(robot, controller, state_reader(robot), config.loop, config.command,
                                  (), scene=scene)
         loops[path].reset()
         configs[path] = config

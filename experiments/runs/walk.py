@@ -113,7 +113,7 @@ def run_walk(config: WalkConfig, extra_hooks: tuple = (), extra_scalars=None) ->
     from experiments.outputs import prepare_output_dir, write_json
     from experiments.runs.provenance import provenance, to_jsonable
     from experiments.signals import signals_deferred
-    from mpc.centroidal_state import state_from_mujoco
+    from mpc.centroidal_state import state_reader
     from sim.closed_loop import ClosedLoop, LoopOutcome
     from sim.metrics import summarize
 
@@ -141,7 +141,7 @@ def run_walk(config: WalkConfig, extra_hooks: tuple = (), extra_scalars=None) ->
         recorder_hook = RecorderHook(recorder, config.mpc.friction_coefficient, extra_scalars)
         hooks.append(recorder_hook)
     hooks.append(ProgressHook(config.loop.n_ticks, config.name, config.progress))
-    loop = ClosedLoop(robot, controller, state_from_mujoco, config.loop, config.command, tuple(hooks),
+    loop = ClosedLoop(robot, controller, state_reader(robot), config.loop, config.command, tuple(hooks),
                       scene=scene)
     try:
         loop.reset()

@@ -27,6 +27,7 @@ from mpc.centroidal_state import (
     quat_wxyz_from_euler_zyx,
     qvel_from_state,
     state_from_mujoco,
+    state_reader,
     unwrap_yaw,
 )
 from robots.loader import Robot
@@ -125,6 +126,19 @@ def test_momentum_matches_mujoco_subtree_momentum(
         mujoco.mj_subtreeVel(model, data)
         np.testing.assert_allclose(x[MOMENTUM_LIN], data.subtree_linvel[1], atol=1e-12)
         np.testing.assert_allclose(x[MOMENTUM_ANG] * mass, data.subtree_angmom[1], atol=1e-10)
+
+
+def test_the_reader_reusing_one_workspace_gives_the_fresh_workspace_state_bit_for_bit(
+    centroidal_robot: Robot, rng: np.random.Generator
+) -> None:
+    """The loop's reader keeps one Pinocchio workspace; each state must not depend on the states
+    read before it (reference: a fresh workspace per call)."""
+    read = state_reader(centroidal_robot)
+    for _ in range(50):
+        qpos, qvel = _random_state(centroidal_robot, rng)
+        hint = rng.uniform(-10.0, 10.0)
+        np.testing.assert_array_equal(read(centroidal_robot, qpos, qvel, yaw_hint=hint),
+                                      state_from_mujoco(centroidal_robot, qpos, qvel, hint))
 
 
 def test_velocity_round_trip(centroidal_robot: Robot, rng: np.random.Generator) -> None:

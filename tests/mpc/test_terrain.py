@@ -120,3 +120,54 @@ def test_plane_residual_matches_a_least_squares_fit_per_sample_set():
         assert got[idx] == pytest.approx(np.max(np.abs(design @ coef - heights[idx])), rel=1e-12)
     plane = 0.3 + points @ np.array([0.1, -0.2])
     assert _plane_residual(points, plane[None]) == pytest.approx([0.0], abs=1e-14)
+
+
+class RoughQuery:
+    """A smooth bumpy ground with steps: heights that make the plane test pass and fail."""
+
+    def heights(self, xy):
+        xy = np.asarray(xy, dtype=float)
+        h = 0.02 * np.sin(7.0 * xy[..., 0]) * np.cos(5.0 * xy[..., 1]) + 0.05 * (xy[..., 0] > 1.0)
+        n = np.zeros(xy.shape[:-1] + (3,))
+        n[..., 2] = 1.0
+        return h, n
+
+
+def _steppable_reference(query, centres_xy, cfg):
+    """The steppability test written out: the ring offsets and the plane fit built per call."""
+    from mpc.terrain import _RING, _plane_residual
+
+    offsets = np.concatenate([np.zeros((1, 2)), cfg.foot_reach_m * _RING])
+    h, _ = query.heights(centres_xy[..., None, :] + offsets)
+    return _plane_residual(offsets, h) <= cfg.max_plane_residual_m
+
+
+@pytest.mark.parametrize("reach", [0.045, 0.02, 0.1])
+def test_the_steppability_test_with_its_fit_computed_once_equals_the_fit_per_call(reach):
+    from mpc.terrain import _steppable
+
+    cfg = TerrainPerception(foot_reach_m=reach)
+    rng = np.random.default_rng(3)
+    verdicts = []
+    for shape in [(4, 2), (4, 20, 2), (1, 2)]:
+        centres = rng.uniform(0.0, 2.0, size=shape)
+        got = _steppable(RoughQuery(), centres, cfg)
+        want = _steppable_reference(RoughQuery(), centres, cfg)
+        assert got.shape == shape[:-1] and np.array_equal(got, want)
+        verdicts.append(got.ravel())
+    assert np.concatenate(verdicts).any() and not np.concatenate(verdicts).all()
+
+
+def test_distinct_rows_agrees_with_numpy_unique_and_rebuilds_the_rows():
+    from mpc.terrain import distinct_rows
+
+    rng = np.random.default_rng(5)
+    for n_rows, n_distinct in [(1, 1), (50, 4), (60, 60), (30, 7)]:
+        pool = rng.normal(size=(n_distinct, 4))
+        rows = pool[rng.permutation(np.resize(np.arange(n_distinct), n_rows))]
+        distinct, inverse = distinct_rows(rows)
+        assert np.array_equal(distinct[inverse], rows)
+        assert np.array_equal(np.unique(distinct, axis=0), np.unique(rows, axis=0))
+        assert len(distinct) == len(np.unique(rows, axis=0))
+    distinct, inverse = distinct_rows(np.zeros((0, 4)))
+    assert distinct.shape == (0, 4) and inverse.shape == (0,)
