@@ -180,6 +180,21 @@ class CentroidalQpBuilder:
         self._force_idx = u_idx[:, ix.FORCES]
         self._qd_idx = u_idx[:, ix.JOINT_VEL]
         self._q_idx = x_idx[:, ix.JOINTS]
+        self._lb_template = np.full(lay.n_variables, -np.inf)
+        self._ub_template = np.full(lay.n_variables, np.inf)
+        self._lb_template[self._qd_idx] = -self.max_joint_velocity_radps
+        self._ub_template[self._qd_idx] = self.max_joint_velocity_radps
+        # Force bounds of a foot (fx, fy, fz), (stance, swing). Swing feet: |f| <= a tolerance
+        # far below any contact force, not exactly zero, so a bound row never turns into an
+        # equality when a foot lifts off: OSQP refactorises its KKT system whenever a row
+        # changes between equality and inequality.
+        ft_max = self.friction_coefficient * self.max_normal_force_n
+        tol = self.swing_force_tolerance_n
+        self._force_lb_per_foot = (np.array([-ft_max, -ft_max, 0.0]), np.array([-tol, -tol, 0.0]))
+        self._force_ub_per_foot = (np.array([ft_max, ft_max, self.max_normal_force_n]),
+                                   np.array([tol, tol, tol]))
+        self._joint_reach_rad = (np.arange(1, lay.horizon + 1)[:, None] * self.stage_dt_s
+                                 * self.max_joint_velocity_radps)
 
     def _equality_matrix(self, lin: StageLinearization, vx: np.ndarray, vu: np.ndarray
                          ) -> sp.csc_matrix:
@@ -291,23 +306,14 @@ class CentroidalQpBuilder:
         b = np.concatenate([np.asarray(x_measured, dtype=float), lin.c.ravel(),
                             (v_target - v_affine).ravel()])
 
-        lb = np.full(lay.n_variables, -np.inf)
-        ub = np.full(lay.n_variables, np.inf)
-        # Swing feet: |f| <= a tolerance far below any contact force, not exactly zero, so a
-        # bound row never turns into an equality when a foot lifts off: OSQP refactorises its
-        # KKT system whenever a row changes between equality and inequality.
-        fz_max = np.where(contact, self.max_normal_force_n, self.swing_force_tolerance_n)
-        ft_max = np.where(contact, self.friction_coefficient * self.max_normal_force_n,
-                          self.swing_force_tolerance_n)
-        force_ub = np.stack([ft_max, ft_max, fz_max], axis=2).reshape(n, 12)
-        force_lb = np.stack([-ft_max, -ft_max, np.zeros_like(fz_max)], axis=2).reshape(n, 12)
-        lb[self._force_idx] = force_lb
-        ub[self._force_idx] = force_ub
-        lb[self._qd_idx] = -self.max_joint_velocity_radps
-        ub[self._qd_idx] = self.max_joint_velocity_radps
+        # The joint-velocity bounds and the unbounded entries are fixed: copied from a template.
+        lb, ub = self._lb_template.copy(), self._ub_template.copy()
+        stance = contact[..., None]
+        lb[self._force_idx] = np.where(stance, *self._force_lb_per_foot).reshape(n, 12)
+        ub[self._force_idx] = np.where(stance, *self._force_ub_per_foot).reshape(n, 12)
         # Joint ranges on x1..xN, widened to what is reachable from x0 at the velocity limit:
         # a measured angle outside its range must not make the QP infeasible.
-        reach = np.arange(1, n + 1)[:, None] * self.stage_dt_s * self.max_joint_velocity_radps
+        reach = self._joint_reach_rad
         q0 = np.asarray(x_measured, dtype=float)[ix.JOINTS]
         lb[self._q_idx] = np.minimum(self.joint_lower_rad, q0 + reach)
         ub[self._q_idx] = np.maximum(self.joint_upper_rad, q0 - reach)

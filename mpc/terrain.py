@@ -167,6 +167,21 @@ def path_clearance_m(start_xy_m: np.ndarray, end_xy_m: np.ndarray, query: Height
     return np.max(h, axis=-1)
 
 
+@functools.lru_cache(maxsize=8)
+def _base_sampling(offsets_bytes: bytes, n_feet: int, smoothing_m: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """`ground_under_base`'s heading-frame sample points (F, 3, 2), each nominal foot point and
+    two neighbours along x, and its plane design (F, 3): fixed per robot and settings, so
+    computed once (keyed by the offsets' bytes). Read only."""
+    off = np.frombuffer(offsets_bytes, dtype=float).reshape(n_feet, 2)
+    along = np.array([-smoothing_m, 0.0, smoothing_m])
+    local = off[:, None, :] + np.stack([along, np.zeros(3)], axis=1)[None]
+    design = np.concatenate([np.ones((n_feet, 1)), off], axis=1)
+    local.flags.writeable = False
+    design.flags.writeable = False
+    return local, design
+
+
 def ground_under_base(base_xy_m: np.ndarray, yaw_rad: np.ndarray, foot_offsets_base_m: np.ndarray,
                       query: HeightQuery, cfg: TerrainPerception) -> tuple[np.ndarray, np.ndarray]:
     """Ground height and pitch of the ground along the heading under base poses.
@@ -180,14 +195,11 @@ def ground_under_base(base_xy_m: np.ndarray, yaw_rad: np.ndarray, foot_offsets_b
         positive).
     """
     c, s = np.cos(yaw_rad)[:, None], np.sin(yaw_rad)[:, None]
-    off = np.asarray(foot_offsets_base_m, dtype=float)
-    along = np.array([-cfg.reference_smoothing_m, 0.0, cfg.reference_smoothing_m])
-    # heading-frame sample points (F, 3, 2): each foot point and two neighbours along x
-    local = off[:, None, :] + np.stack([along, np.zeros(3)], axis=1)[None]
+    off = np.ascontiguousarray(foot_offsets_base_m, dtype=float)
+    local, design = _base_sampling(off.tobytes(), off.shape[0], float(cfg.reference_smoothing_m))
     wx = base_xy_m[:, None, None, 0] + c[..., None] * local[..., 0] - s[..., None] * local[..., 1]
     wy = base_xy_m[:, None, None, 1] + s[..., None] * local[..., 0] + c[..., None] * local[..., 1]
     h, _ = query.heights(np.stack([wx, wy], axis=-1))
     h_feet = h.mean(axis=-1)  # (K, F)
-    design = np.concatenate([np.ones((off.shape[0], 1)), off], axis=1)  # (F, 3) heading frame
     coef = np.linalg.lstsq(design, h_feet.T, rcond=None)[0]  # (3, K)
     return h_feet.mean(axis=1), -np.arctan(coef[1])

@@ -95,6 +95,41 @@ def test_swing_feet_get_zero_force_bounds_and_stance_feet_a_cone(captured):
                 assert np.all(np.abs(plan.qp.ub[cols]) <= 0.05)
 
 
+def _bounds_written_out(builder, x_measured, contact):
+    """The variable bounds, entry by entry from their definitions (the reference)."""
+    layout, n = builder.layout, builder.layout.horizon
+    lb, ub = np.full(layout.n_variables, -np.inf), np.full(layout.n_variables, np.inf)
+    u_idx, x_idx = layout.u_indices(), layout.x_indices()
+    fmax, tol = builder.max_normal_force_n, builder.swing_force_tolerance_n
+    ft = builder.friction_coefficient * fmax
+    vmax = builder.max_joint_velocity_radps
+    for k in range(n):
+        for foot in range(4):
+            cols = u_idx[k, ix.force_slice(foot)]
+            if contact[k, foot]:
+                lb[cols], ub[cols] = [-ft, -ft, 0.0], [ft, ft, fmax]
+            else:
+                lb[cols], ub[cols] = [-tol, -tol, 0.0], [tol, tol, tol]
+        lb[u_idx[k, ix.JOINT_VEL]], ub[u_idx[k, ix.JOINT_VEL]] = -vmax, vmax
+        reach = (k + 1) * builder.stage_dt_s * vmax
+        for j in range(12):
+            q0 = x_measured[ix.JOINTS][j]
+            lb[x_idx[k + 1, ix.JOINTS][j]] = min(builder.joint_lower_rad[j], q0 + reach)
+            ub[x_idx[k + 1, ix.JOINTS][j]] = max(builder.joint_upper_rad[j], q0 - reach)
+    return lb, ub
+
+
+def test_variable_bounds_equal_their_definitions_entry_by_entry(captured, centroidal_robot,
+                                                                 centroidal_model):
+    builder = MpcController(centroidal_robot, centroidal_model, MpcConfig(horizon=HORIZON),
+                            make_solver("osqp")).builder
+    assert any(not p.contact.all() for p in captured)
+    for plan in captured:
+        lb, ub = _bounds_written_out(builder, plan.qp.b[:ix.N_STATE], plan.contact)
+        assert np.array_equal(plan.qp.lb, lb) and np.array_equal(plan.qp.ub, ub)
+        assert np.array_equal(np.signbit(plan.qp.lb), np.signbit(lb))
+
+
 @pytest.mark.parametrize("tick", [0, 20, 45])
 def test_osqp_matches_clarabel_on_captured_qps(captured, tick):
     qp = captured[tick].qp

@@ -171,3 +171,33 @@ def test_distinct_rows_agrees_with_numpy_unique_and_rebuilds_the_rows():
         assert len(distinct) == len(np.unique(rows, axis=0))
     distinct, inverse = distinct_rows(np.zeros((0, 4)))
     assert distinct.shape == (0, 4) and inverse.shape == (0,)
+
+
+def _ground_under_base_reference(base_xy, yaw, off, query, cfg):
+    """ground_under_base as first written: the sample points and the design built per call."""
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    along = np.array([-cfg.reference_smoothing_m, 0.0, cfg.reference_smoothing_m])
+    local = off[:, None, :] + np.stack([along, np.zeros(3)], axis=1)[None]
+    wx = base_xy[:, None, None, 0] + c[..., None] * local[..., 0] - s[..., None] * local[..., 1]
+    wy = base_xy[:, None, None, 1] + s[..., None] * local[..., 0] + c[..., None] * local[..., 1]
+    h, _ = query.heights(np.stack([wx, wy], axis=-1))
+    h_feet = h.mean(axis=-1)
+    design = np.concatenate([np.ones((off.shape[0], 1)), off], axis=1)
+    coef = np.linalg.lstsq(design, h_feet.T, rcond=None)[0]
+    return h_feet.mean(axis=1), -np.arctan(coef[1])
+
+
+@pytest.mark.parametrize("smoothing", [0.1, 0.0, 0.03])
+def test_ground_under_base_with_its_sampling_computed_once_equals_the_per_call_computation(
+        smoothing):
+    cfg = TerrainPerception(reference_smoothing_m=smoothing)
+    rng = np.random.default_rng(11)
+    for n_poses in (1, 6):
+        off = rng.normal(scale=0.3, size=(4, 2))
+        for query in (RoughQuery(), TiltedPlane(), Step()):
+            base = rng.uniform(0.0, 2.0, size=(n_poses, 2))
+            yaw = rng.uniform(-np.pi, np.pi, size=n_poses)
+            for _ in range(2):  # the second call reads the cached sampling
+                got = ground_under_base(base, yaw, off, query, cfg)
+                want = _ground_under_base_reference(base, yaw, off, query, cfg)
+                assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
