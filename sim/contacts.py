@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
-from typing import Any
 
 import mujoco
 import numpy as np
@@ -17,15 +16,29 @@ def foot_body_ids(mj_model: mujoco.MjModel, foot_site_ids: tuple[int, ...]) -> t
 
 
 def _foot_contacts(mj_model: mujoco.MjModel, mj_data: mujoco.MjData,
-                   feet_body_ids: tuple[int, ...]) -> Iterator[tuple[int, Any, int, bool]]:
-    """(contact index, contact, foot, foot is the contact's second body) for every contact of
-    MuJoCo's list that involves a foot."""
-    for i in range(mj_data.ncon):
-        con = mj_data.contact[i]
-        b1, b2 = mj_model.geom_bodyid[con.geom1], mj_model.geom_bodyid[con.geom2]
+                   feet_body_ids: tuple[int, ...]
+                   ) -> Iterator[tuple[int, np.ndarray, np.ndarray, int, bool]]:
+    """(contact index, its frame (9,), its position (3,), foot, foot is the contact's second
+    body) for every contact of MuJoCo's list that involves a foot, in the list's order. Reads
+    the list's arrays once (one contact struct per entry costs more than the rest)."""
+    if mj_data.ncon == 0:
+        return
+    contacts = mj_data.contact
+    frames, positions = contacts.frame, contacts.pos
+    bodies_1 = mj_model.geom_bodyid[contacts.geom1].tolist()
+    bodies_2 = mj_model.geom_bodyid[contacts.geom2].tolist()
+    for i, (b1, b2) in enumerate(zip(bodies_1, bodies_2)):
         for foot, body in enumerate(feet_body_ids):
             if body in (b1, b2):
-                yield i, con, foot, body == b2
+                yield i, frames[i], positions[i], foot, body == b2
+
+
+def _cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of two 3-vectors, NumPy's products and differences in `np.cross`'s order (the same
+    bits), on Python floats: np.cross costs ~25 µs for one pair."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def foot_contact_forces(mj_model: mujoco.MjModel, mj_data: mujoco.MjData,
@@ -34,9 +47,9 @@ def foot_contact_forces(mj_model: mujoco.MjModel, mj_data: mujoco.MjData,
     (n_feet,) flags of feet carrying more than `CONTACT_FORCE_THRESHOLD_N`."""
     forces = np.zeros((len(feet_body_ids), 3))
     wrench = np.zeros(6)
-    for i, con, foot, second in _foot_contacts(mj_model, mj_data, feet_body_ids):
+    for i, frame, _, foot, second in _foot_contacts(mj_model, mj_data, feet_body_ids):
         mujoco.mj_contactForce(mj_model, mj_data, i, wrench)
-        f_world = con.frame.reshape(3, 3).T @ wrench[:3]
+        f_world = frame.reshape(3, 3).T @ wrench[:3]
         forces[foot] += f_world if second else -f_world
     return forces, np.linalg.norm(forces, axis=1) > CONTACT_FORCE_THRESHOLD_N
 
@@ -48,11 +61,11 @@ def foot_slip_speeds(mj_model: mujoco.MjModel, mj_data: mujoco.MjData,
     there (site velocity plus omega x offset), so a rolling foot sphere does not count as slip."""
     speeds = np.full(len(feet_body_ids), np.nan)
     vel = np.zeros(6)
-    for _, con, foot, _ in _foot_contacts(mj_model, mj_data, feet_body_ids):
+    for _, frame, pos, foot, _ in _foot_contacts(mj_model, mj_data, feet_body_ids):
         site = foot_site_ids[foot]
         mujoco.mj_objectVelocity(mj_model, mj_data, mujoco.mjtObj.mjOBJ_SITE, site, vel, 0)
-        v = vel[3:] + np.cross(vel[:3], con.pos - mj_data.site_xpos[site])
-        normal = con.frame[:3]
+        v = vel[3:] + _cross3(vel[:3], pos - mj_data.site_xpos[site])
+        normal = frame[:3]
         tangential = float(np.linalg.norm(v - (v @ normal) * normal))
         speeds[foot] = tangential if np.isnan(speeds[foot]) else max(speeds[foot], tangential)
     return speeds

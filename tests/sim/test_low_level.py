@@ -285,6 +285,62 @@ def test_foot_slip_speed_is_the_contact_point_velocity(robot):
     assert np.all(np.isnan(foot_slip_speeds(m, data, bodies, robot.foot_site_ids)))
 
 
+def _contact_measurements_by_the_structs(m, data, bodies, sites):
+    """Forces and slip speeds as first written: one MjContact struct per entry, np.cross (the
+    reference for the measurement's array reads and its 3-vector cross product)."""
+    forces, speeds = np.zeros((4, 3)), np.full(4, np.nan)
+    wrench, vel = np.zeros(6), np.zeros(6)
+    for i in range(data.ncon):
+        con = data.contact[i]
+        b1, b2 = m.geom_bodyid[con.geom1], m.geom_bodyid[con.geom2]
+        for foot, body in enumerate(bodies):
+            if body not in (b1, b2):
+                continue
+            mujoco.mj_contactForce(m, data, i, wrench)
+            f_world = con.frame.reshape(3, 3).T @ wrench[:3]
+            forces[foot] += f_world if body == b2 else -f_world
+            mujoco.mj_objectVelocity(m, data, mujoco.mjtObj.mjOBJ_SITE, sites[foot], vel, 0)
+            v = vel[3:] + np.cross(vel[:3], con.pos - data.site_xpos[sites[foot]])
+            normal = con.frame[:3]
+            tangential = float(np.linalg.norm(v - (v @ normal) * normal))
+            speeds[foot] = tangential if np.isnan(speeds[foot]) else max(speeds[foot], tangential)
+    return forces, speeds
+
+
+def test_contact_measurements_equal_the_struct_by_struct_reference_bit_for_bit(robot):
+    from sim.contacts import foot_slip_speeds
+
+    m = robot.mj_model
+    bodies = foot_body_ids(m, robot.foot_site_ids)
+    rng = np.random.default_rng(2)
+    data = mujoco.MjData(m)
+    compared = 0
+    for _ in range(40):  # perturbed states pressed into the floor, moving, some feet lifted
+        data.qpos[:] = robot.keyframe_qpos("standing")
+        data.qpos[2] -= rng.uniform(-0.01, 0.005)
+        data.qpos[robot.mj_qpos_index] += rng.normal(scale=0.15, size=robot.n_joints)
+        data.qvel[:] = rng.normal(scale=0.5, size=m.nv)
+        mujoco.mj_forward(m, data)
+        forces, flags = foot_contact_forces(m, data, bodies)
+        slip = foot_slip_speeds(m, data, bodies, robot.foot_site_ids)
+        ref_forces, ref_slip = _contact_measurements_by_the_structs(m, data, bodies,
+                                                                    robot.foot_site_ids)
+        assert np.array_equal(forces, ref_forces)
+        assert np.array_equal(slip, ref_slip, equal_nan=True)
+        assert np.array_equal(flags, np.linalg.norm(ref_forces, axis=1) > 1.0)
+        compared += int(np.sum(~np.isnan(ref_slip)))
+    assert compared > 40  # most states have feet on the ground
+
+
+def test_the_measurement_cross_product_is_numpy_cross_bit_for_bit():
+    from sim.contacts import _cross3
+
+    rng = np.random.default_rng(8)
+    for _ in range(2000):
+        a, b = rng.normal(size=3) * 10.0 ** rng.uniform(-6, 3), rng.normal(size=3)
+        assert np.array_equal(_cross3(a, b), np.cross(a, b))
+
+
 # ---------------------------------------------------------------- closed loop
 @dataclass(frozen=True)
 class StandingRun:
