@@ -20,8 +20,8 @@ ratios. The paths differ only in how the work is done, not in the controller (`L
               and compiled joint controller
 The QP builds give the same QP bit for bit and the residuals the same values; the termination
 interval and the cap change OSQP's iterates (speed errors are printed beside the times). What
-both paths share (the terrain queries' loop, the compiled law loaded before the run) is not in
-the ratios.
+both paths share (the terrain queries' compiled ray loop, the compiled law loaded before the run,
+the per-tick constants of the footholds, references and bounds) is not in the ratios.
 The earlier path of the first part of issue 12 (OSQP re-equilibrating at every update, NumPy
 joint controller) stays selectable through `OsqpSettings.equilibration = "every_update"` and
 `LoopConfig.compiled_low_level = False`.
