@@ -21,6 +21,7 @@ footholds at the foot radius, no clearance above the endpoints, zero height and 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -91,16 +92,43 @@ def _plane_residual(points_xy: np.ndarray, heights: np.ndarray) -> np.ndarray:
 
     points_xy (S, 2), heights (..., S) -> (...,)."""
     design = np.concatenate([np.ones((points_xy.shape[0], 1)), points_xy], axis=1)  # (S, 3)
-    sol = heights @ np.linalg.pinv(design).T  # (..., 3): one pseudo-inverse for every sample set
+    return _residual_of_fit(design, np.linalg.pinv(design).T, heights)
+
+
+def _residual_of_fit(design: np.ndarray, pinv_t: np.ndarray, heights: np.ndarray) -> np.ndarray:
+    """`_plane_residual` with the design (S, 3) and its pseudo-inverse transposed given."""
+    sol = heights @ pinv_t  # (..., 3): one pseudo-inverse for every sample set
     return np.max(np.abs(sol @ design.T - heights), axis=-1)
+
+
+@functools.lru_cache(maxsize=8)
+def _reach_fit(foot_reach_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(offsets (9, 2), plane design (9, 3), its pseudo-inverse transposed (3, 9)) of the
+    steppability test: the same for every query of a run, computed once per reach. Read only."""
+    offsets = np.concatenate([np.zeros((1, 2)), foot_reach_m * _RING])  # (9, 2) local
+    design = np.concatenate([np.ones((offsets.shape[0], 1)), offsets], axis=1)
+    pinv_t = np.linalg.pinv(design).T
+    for arr in (offsets, design, pinv_t):
+        arr.flags.writeable = False
+    return offsets, design, pinv_t
 
 
 def _steppable(query: HeightQuery, centres_xy: np.ndarray, cfg: TerrainPerception) -> np.ndarray:
     """(..., 2) candidate footholds -> (...,) True where the ground within reach is one plane."""
-    offsets = np.concatenate([np.zeros((1, 2)), cfg.foot_reach_m * _RING])  # (9, 2) local
+    offsets, design, pinv_t = _reach_fit(cfg.foot_reach_m)
     pts = centres_xy[..., None, :] + offsets
     h, _ = query.heights(pts)
-    return _plane_residual(offsets, h) <= cfg.max_plane_residual_m
+    return _residual_of_fit(design, pinv_t, h) <= cfg.max_plane_residual_m
+
+
+def distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distinct rows (U, C) in order of first appearance, inverse (R,)) of rows (R, C), with
+    distinct[inverse] == rows: queries once per distinct point. A dict of the rows' values:
+    a few rows cost a fraction of `np.unique(axis=0)`'s sort."""
+    index: dict[tuple[float, ...], int] = {}
+    inverse = [index.setdefault(row, len(index)) for row in map(tuple, rows.tolist())]
+    distinct = np.array(list(index), dtype=float).reshape(len(index), rows.shape[1])
+    return distinct, np.array(inverse, dtype=np.intp)
 
 
 def _candidates(cfg: TerrainPerception) -> np.ndarray:
@@ -139,6 +167,21 @@ def path_clearance_m(start_xy_m: np.ndarray, end_xy_m: np.ndarray, query: Height
     return np.max(h, axis=-1)
 
 
+@functools.lru_cache(maxsize=8)
+def _base_sampling(offsets_bytes: bytes, n_feet: int, smoothing_m: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """`ground_under_base`'s heading-frame sample points (F, 3, 2), each nominal foot point and
+    two neighbours along x, and its plane design (F, 3): fixed per robot and settings, so
+    computed once (keyed by the offsets' bytes). Read only."""
+    off = np.frombuffer(offsets_bytes, dtype=float).reshape(n_feet, 2)
+    along = np.array([-smoothing_m, 0.0, smoothing_m])
+    local = off[:, None, :] + np.stack([along, np.zeros(3)], axis=1)[None]
+    design = np.concatenate([np.ones((n_feet, 1)), off], axis=1)
+    local.flags.writeable = False
+    design.flags.writeable = False
+    return local, design
+
+
 def ground_under_base(base_xy_m: np.ndarray, yaw_rad: np.ndarray, foot_offsets_base_m: np.ndarray,
                       query: HeightQuery, cfg: TerrainPerception) -> tuple[np.ndarray, np.ndarray]:
     """Ground height and pitch of the ground along the heading under base poses.
@@ -152,14 +195,11 @@ def ground_under_base(base_xy_m: np.ndarray, yaw_rad: np.ndarray, foot_offsets_b
         positive).
     """
     c, s = np.cos(yaw_rad)[:, None], np.sin(yaw_rad)[:, None]
-    off = np.asarray(foot_offsets_base_m, dtype=float)
-    along = np.array([-cfg.reference_smoothing_m, 0.0, cfg.reference_smoothing_m])
-    # heading-frame sample points (F, 3, 2): each foot point and two neighbours along x
-    local = off[:, None, :] + np.stack([along, np.zeros(3)], axis=1)[None]
+    off = np.ascontiguousarray(foot_offsets_base_m, dtype=float)
+    local, design = _base_sampling(off.tobytes(), off.shape[0], float(cfg.reference_smoothing_m))
     wx = base_xy_m[:, None, None, 0] + c[..., None] * local[..., 0] - s[..., None] * local[..., 1]
     wy = base_xy_m[:, None, None, 1] + s[..., None] * local[..., 0] + c[..., None] * local[..., 1]
     h, _ = query.heights(np.stack([wx, wy], axis=-1))
     h_feet = h.mean(axis=-1)  # (K, F)
-    design = np.concatenate([np.ones((off.shape[0], 1)), off], axis=1)  # (F, 3) heading frame
     coef = np.linalg.lstsq(design, h_feet.T, rcond=None)[0]  # (3, K)
     return h_feet.mean(axis=1), -np.arctan(coef[1])

@@ -20,8 +20,8 @@ ratios. The paths differ only in how the work is done, not in the controller (`L
               and compiled joint controller
 The QP builds give the same QP bit for bit and the residuals the same values; the termination
 interval and the cap change OSQP's iterates (speed errors are printed beside the times). What
-both paths share (the terrain queries' loop, the compiled law loaded before the run) is not in
-the ratios.
+both paths share (the terrain queries' compiled ray loop, the compiled law loaded before the run,
+the per-tick constants of the footholds, references and bounds) is not in the ratios.
 The earlier path of the first part of issue 12 (OSQP re-equilibrating at every update, NumPy
 joint controller) stays selectable through `OsqpSettings.equilibration = "every_update"` and
 `LoopConfig.compiled_low_level = False`.
@@ -160,7 +160,7 @@ def _interleaved_runs(horizon: int, duration_s: float, solver: str, paths: tuple
     same machine load. No recording. The RTFs are the simulated time over the summed wall (and thread CPU)
     time of the path's own `step` calls."""
     from experiments.runs.walk import build_components, build_scene_for
-    from mpc.centroidal_state import state_from_mujoco
+    from mpc.centroidal_state import state_reader
     from sim.closed_loop import ClosedLoop
     from sim.metrics import summarize
 
@@ -169,7 +169,7 @@ def _interleaved_runs(horizon: int, duration_s: float, solver: str, paths: tuple
         config = _walk_config(horizon, duration_s, solver, path, out_dir, False, formulation)
         robot, scene = build_scene_for(config)
         robot, _, _, controller = build_components(config, robot, scene)
-        loops[path] = ClosedLoop(robot, controller, state_from_mujoco, config.loop, config.command,
+        loops[path] = ClosedLoop(robot, controller, state_reader(robot), config.loop, config.command,
                                  (), scene=scene)
         loops[path].reset()
         configs[path] = config
