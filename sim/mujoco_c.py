@@ -6,14 +6,21 @@ library the bindings use is loaded into LLVM's symbol table and the function is 
 (`numba.types.ExternalFunction`), so a compiled caller is cached like any other (no address is
 baked into the cache) and runs the very same C code as the bindings, bit for bit.
 
+A C declaration that does not match the library would corrupt memory without an error, so
+`c_ray_available()` uses the C path only when the header shipped with the installed bindings
+declares `mj_ray` exactly as below (checked once per process, where the library is also loaded);
+callers fall back to the bindings otherwise.
+
 Pointers are passed as integers (`MjModel._address`, `MjData._address`) or as `array.ctypes`.
 """
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import mujoco
+import numpy as np
 from llvmlite import binding as llvm
 from numba import types
 
@@ -30,7 +37,31 @@ def _library_path() -> Path:
     return found[0]
 
 
-llvm.load_library_permanently(str(_library_path()))
+# The declaration `mj_ray` below stands for, as mujoco.h writes it (whitespace aside).
+MJ_RAY_DECLARATION = ("MJAPI mjtNum mj_ray(const mjModel* m, const mjData* d, const mjtNum pnt[3], "
+                      "const mjtNum vec[3], const mjtByte* geomgroup, mjtBool flg_static, "
+                      "int bodyexclude, int geomid[1], mjtNum normal[3]);")
+
+
+@functools.cache
+def c_ray_available() -> bool:
+    """Whether compiled code may call `mj_ray` here: the installed bindings' header declares it
+    as `MJ_RAY_DECLARATION`, their mjtNum is a double (their arrays are float64), and their
+    library loads (it is then loaded)."""
+    include = Path(mujoco.__file__).parent / "include" / "mujoco"
+    try:
+        header = " ".join((include / "mujoco.h").read_text().split())
+        library = _library_path()
+    except (OSError, ImportError):
+        return False
+    doubles = mujoco.MjData(mujoco.MjModel.from_xml_string("<mujoco/>")).qpos.dtype == np.float64
+    if " ".join(MJ_RAY_DECLARATION.split()) not in header or not doubles:
+        return False
+    try:
+        llvm.load_library_permanently(str(library))
+    except RuntimeError:
+        return False
+    return True
 
 # mjtNum mj_ray(const mjModel* m, const mjData* d, const mjtNum pnt[3], const mjtNum vec[3],
 #               const mjtByte* geomgroup, mjtBool flg_static, int bodyexclude, int geomid[1],

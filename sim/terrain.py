@@ -338,6 +338,7 @@ class SceneHeightQuery:
         self._pnt = np.zeros(3)
         self.misses = 0
         self.rays = 0
+        self.compiled_rays = mujoco_c.c_ray_available()
         self.heights(np.zeros((0, 2)))  # load the compiled ray loop now, not in the first tick
 
     def heights(self, xy_world_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -345,11 +346,35 @@ class SceneHeightQuery:
         flat = np.ascontiguousarray(xy.reshape(-1, 2))
         h = np.empty(flat.shape[0])
         normals = np.empty((flat.shape[0], 3))
-        self.misses += _cast_down(self.model._address, self.data._address, flat,
-                                  RAY_ORIGIN_HEIGHT_M, self._group, self.fallback_height_m, h,
-                                  normals, self._geom, self._pnt, self._down, self._normal)
+        if self.compiled_rays:
+            self.misses += _cast_down(self.model._address, self.data._address, flat,
+                                      RAY_ORIGIN_HEIGHT_M, self._group, self.fallback_height_m, h,
+                                      normals, self._geom, self._pnt, self._down, self._normal)
+        else:
+            self.misses += self._cast_down_bindings(flat, h, normals)
         self.rays += flat.shape[0]
         return h.reshape(xy.shape[:-1]), normals.reshape(xy.shape[:-1] + (3,))
+
+
+    def _cast_down_bindings(self, xy: np.ndarray, heights_m: np.ndarray,
+                            normals: np.ndarray) -> int:
+        """`_cast_down` through the bindings' `mj_ray`, one call per ray (where the C path is
+        not available, see `sim.mujoco_c`)."""
+        misses = 0
+        pnt = np.array([0.0, 0.0, RAY_ORIGIN_HEIGHT_M])
+        for k, (x, y) in enumerate(xy.tolist()):  # Python floats: no array per point
+            pnt[0] = x
+            pnt[1] = y
+            dist = mujoco.mj_ray(self.model, self.data, pnt, self._down, self._group, 1, -1,
+                                 self._geom, self._normal)
+            if dist < 0:
+                misses += 1
+                heights_m[k] = self.fallback_height_m
+                normals[k] = (0.0, 0.0, 1.0)
+            else:
+                heights_m[k] = RAY_ORIGIN_HEIGHT_M - dist
+                normals[k] = self._normal
+        return misses
 
 
 @numba.njit(cache=True)

@@ -5,6 +5,7 @@ with Pinocchio, and the low-friction patch as MuJoCo's contact solver sees it.""
 from __future__ import annotations
 
 import hashlib
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -71,13 +72,21 @@ def _heights_by_the_bindings(scene, xy, fallback_m):
     return h, normals, misses
 
 
+@pytest.mark.parametrize("compiled", [True, False])
 @pytest.mark.parametrize("kind, params", TERRAINS)
-def test_the_compiled_ray_loop_equals_the_bindings_mj_ray_bit_for_bit(robot, kind, params):
+def test_the_compiled_ray_loop_equals_the_bindings_mj_ray_bit_for_bit(robot, kind, params,
+                                                                        compiled):
+    """Both ray paths (compiled C calls where the header check allows them, the bindings
+    otherwise) against the bindings' mj_ray called here one ray at a time."""
+    from sim import mujoco_c
+
+    assert mujoco_c.c_ray_available()  # the installed mujoco's header matches the declaration
     scene = build_scene(robot, make_terrain(kind, **params), seed=4)
     rng = np.random.default_rng(1)
     # beyond the generated ground too (the friction patch's tiles end: the rays miss)
     xy = np.column_stack([rng.uniform(-15.0, 40.0, 300), rng.uniform(-25.0, 25.0, 300)])
     query = SceneHeightQuery(scene.mj_model, fallback_height_m=-0.25)
+    query.compiled_rays = compiled
     h, normals = query.heights(xy.reshape(10, 30, 2))
     h_ref, normals_ref, misses = _heights_by_the_bindings(scene, xy, -0.25)
     assert h.shape == (10, 30) and normals.shape == (10, 30, 3)
@@ -85,6 +94,17 @@ def test_the_compiled_ray_loop_equals_the_bindings_mj_ray_bit_for_bit(robot, kin
     assert query.misses == misses and query.rays == len(xy)
     if kind == "friction_patch":
         assert misses > 0  # the miss branch is exercised
+
+
+def test_the_c_path_needs_the_declaration_the_header_states():
+    """The check reads the installed header: a declaration the header does not hold (as after a
+    signature change in a later mujoco) is refused."""
+    from sim import mujoco_c
+
+    header = (Path(mujoco.__file__).parent / "include" / "mujoco" / "mujoco.h").read_text()
+    assert " ".join(mujoco_c.MJ_RAY_DECLARATION.split()) in " ".join(header.split())
+    changed = mujoco_c.MJ_RAY_DECLARATION.replace("mjtNum normal[3]", "mjtNum normal[4]")
+    assert " ".join(changed.split()) not in " ".join(header.split())
 
 
 def test_the_robot_file_is_only_read_and_the_scene_holds_the_robot(robot):
