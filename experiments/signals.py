@@ -4,23 +4,25 @@
 SIGHUP, whose default action kills it at once: no summary, a recording without its footer.
 `terminate_on_signals` turns the first of them into `RunTerminated` in the main thread (the loop
 then ends with status "terminated" and every hook closes its outputs); later ones are ignored so
-that they cannot interrupt that shutdown. `signals_deferred` holds SIGINT, SIGTERM and SIGHUP
-while a file is being finished and delivers them afterwards.
+that they cannot interrupt that shutdown. `signals_deferred` (from `sim.held_signals`, where the
+loop uses it too) holds SIGINT, SIGTERM and SIGHUP while a file is being finished and delivers
+them afterwards.
 """
 
 from __future__ import annotations
 
 import contextlib
-import os
 import signal
 import threading
 from collections.abc import Iterator
 
 from sim.exceptions import RunTerminated
+from sim.held_signals import DEFERRED_SIGNALS, signals_deferred
+
+__all__ = ["DEFERRED_SIGNALS", "TERMINATING_SIGNALS", "signals_deferred", "terminate_on_signals"]
 
 TERMINATING_SIGNALS: tuple[signal.Signals, ...] = tuple(
     getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
-DEFERRED_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, *TERMINATING_SIGNALS)
 
 
 def _in_main_thread() -> bool:
@@ -48,32 +50,3 @@ def terminate_on_signals() -> Iterator[None]:
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
-
-
-@contextlib.contextmanager
-def signals_deferred() -> Iterator[None]:
-    """Hold SIGINT, SIGTERM and SIGHUP during the block, then deliver them to the handlers that
-    were in place (main thread only; elsewhere a no-op)."""
-    if not _in_main_thread():
-        yield
-        return
-    received: list[int] = []
-    previous = {sig: signal.signal(sig, lambda signum, frame: received.append(signum))
-                for sig in DEFERRED_SIGNALS}
-    try:
-        yield
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
-        for signum in dict.fromkeys(received):
-            _deliver(signum, previous[signal.Signals(signum)])
-
-
-def _deliver(signum: int, handler: object) -> None:
-    """Act on a held signal as its handler would have."""
-    if callable(handler):
-        handler(signum, None)
-    elif handler == signal.SIG_DFL:
-        if signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        os.kill(os.getpid(), signum)  # the default action (terminate), now that it is restored

@@ -15,12 +15,10 @@ linearly between stages, its joint velocities and forces held per stage.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import numbers
-import signal
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -34,6 +32,7 @@ from robots.conventions import rotation_from_quat_wxyz
 from sim.contacts import foot_body_ids, foot_contact_forces, foot_slip_speeds
 from sim.disturbances import Push, PushDisturbance
 from sim.exceptions import RunTerminated, SimConfigError
+from sim.held_signals import signals_deferred
 from sim.hooks import PhysicsHook, TickHook
 from sim.low_level import JointPdGains, LowLevelController
 from sim.metrics import TickSeries
@@ -179,27 +178,6 @@ class LoopOutcome:
     def ticks(self) -> int:
         """MPC ticks run."""
         return len(self.series)
-
-
-# Ctrl-C, SIGTERM and SIGHUP stop a run by raising in the main thread; held while a tick's hooks
-# run and the tick is counted, so that the summary counts exactly the ticks the hooks (the
-# recording among them) saw. The physics and the solve stay interruptible.
-_STOP_SIGNALS = frozenset(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
-                          if hasattr(signal, name))
-
-
-@contextlib.contextmanager
-def _stop_signals_held() -> Iterator[None]:
-    """Block the stop signals at the OS level for the block (they stay pending and are handled
-    right after it); a no-op where threads cannot mask signals."""
-    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
-        yield
-        return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 class ClosedLoop:
@@ -404,7 +382,9 @@ class ClosedLoop:
         t_hooks = time.perf_counter()
         record.wall_times_s["simulate"] = t_hooks - t_phys
         outcome.physics_wall_time_s += t_hooks - t_phys
-        with _stop_signals_held():  # a stop request lands between ticks, not inside this one
+        # a stop signal (Ctrl-C, SIGTERM, SIGHUP) lands between ticks, not inside this one: the
+        # summary then counts exactly the ticks the hooks (the recording among them) saw
+        with signals_deferred():
             try:
                 for hook in self.hooks:
                     hook.on_tick(self, record)
