@@ -79,13 +79,11 @@ def _tally_duals(m_eq, m, sent_g, w, gamma, fan_g, axons_g, top, bottom):
     for c in range(m):
         sent = sent_g[c]
         sent_eq += sent if c < m_eq else 0
+        sent_in += 0 if c < m_eq else sent
         ops += fan_g[c] * sent
         packets += axons_g[c] * sent
         top = max(top, max(w[c], gamma[c]))
         bottom = min(bottom, min(w[c], gamma[c]))
-    for c in range(m):
-        sent_in += sent_g[c]
-    sent_in -= sent_eq
     return sent_eq, sent_in, ops, packets, top, bottom
 
 
@@ -94,10 +92,10 @@ def _tally_duals(m_eq, m, sent_g, w, gamma, fan_g, axons_g, top, bottom):
 # per row than the inline loop here. Data-dependent branches are replaced by selects and 0/1
 # sums where the outcome changes from row to row (which duals are zero, which bounds bind).
 #
-# Per iteration (docs/throughput.md, "the kernel since"): the constraint rows' A x sums; the
-# constraint neurons' updates as branch-free passes over contiguous arrays (they vectorise);
-# A' gamma as a scatter or a gather (see `KernelPattern.scatter_duals`); the variable updates
-# and the counters as passes of their own.
+# Per iteration (docs/chip-energy-precision.md, "The kernel since 2026-12-16"): the constraint
+# rows' A x sums; the constraint neurons' updates as branch-free passes over contiguous arrays
+# (they vectorise); A' gamma as a scatter or a gather (see `KernelPattern.scatter_duals`); the
+# variable updates and the counters as passes of their own.
 
 @_njit
 def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx, wd_dat,
@@ -237,15 +235,7 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
         if a == 0 and flags[1] < 0:
             flags[1] = j
         sent_x = 0
-        if sigma_delta or not count:
-            if has_bounds:
-                for i in range(n):
-                    x[i] = max(min(x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift), ub[i]),
-                               lb[i])
-            else:
-                for i in range(n):
-                    x[i] = x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift)
-        if not sigma_delta and count:  # plain coding: update, count and range in one pass
+        if count and not sigma_delta:  # plain coding: update, count and range in one pass
             for i in range(n):
                 xi = x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift)
                 if has_bounds:
@@ -257,20 +247,26 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                 packets += axons_x[i] * sent
                 top = max(top, xi)
                 bottom = min(bottom, xi)
-        elif sigma_delta:
-            for i in range(n):
-                xi = x[i]
-                plain += 1 if xi != 0 else 0
-                sent = 1 if abs(xi - x_sent[i]) > threshold else 0
-                x_sent[i] = xi if sent else x_sent[i]
-                sent_x += sent
-                ops += fan_x[i] * sent
-                packets += axons_x[i] * sent
-        if count:
+        else:
+            if has_bounds:
+                for i in range(n):
+                    x[i] = max(min(x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift), ub[i]),
+                               lb[i])
+            else:
+                for i in range(n):
+                    x[i] = x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift)
             if sigma_delta:
                 for i in range(n):
-                    top = max(top, x[i])
-                    bottom = min(bottom, x[i])
+                    xi = x[i]
+                    plain += 1 if xi != 0 else 0
+                    sent = 1 if abs(xi - x_sent[i]) > threshold else 0
+                    x_sent[i] = xi if sent else x_sent[i]
+                    sent_x += sent
+                    ops += fan_x[i] * sent
+                    packets += axons_x[i] * sent
+                    top = max(top, xi)
+                    bottom = min(bottom, xi)
+        if count:
             tally[0, j] = sent_x
             tally[1, j] = sent_eq
             tally[2, j] = sent_in
