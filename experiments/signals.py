@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import contextlib
 import signal
-import threading
 from collections.abc import Iterator
 
 from sim.exceptions import RunTerminated
-from sim.held_signals import DEFERRED_SIGNALS, signals_deferred
+from sim.held_signals import DEFERRED_SIGNALS, in_main_thread, signals_deferred
 
 __all__ = ["DEFERRED_SIGNALS", "TERMINATING_SIGNALS", "signals_deferred", "terminate_on_signals"]
 
@@ -25,15 +24,11 @@ TERMINATING_SIGNALS: tuple[signal.Signals, ...] = tuple(
     getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name))
 
 
-def _in_main_thread() -> bool:
-    return threading.current_thread() is threading.main_thread()
-
-
 @contextlib.contextmanager
 def terminate_on_signals() -> Iterator[None]:
     """SIGTERM/SIGHUP raise `RunTerminated` (once) inside the block; previous handlers return
     afterwards. Outside the main thread (where Python cannot handle signals) it does nothing."""
-    if not _in_main_thread():
+    if not in_main_thread():
         yield
         return
     state = {"raised": False}

@@ -19,7 +19,8 @@ DEFERRED_SIGNALS: tuple[signal.Signals, ...] = tuple(
     getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
 
 
-def _in_main_thread() -> bool:
+def in_main_thread() -> bool:
+    """Python handles signals in the main thread only."""
     return threading.current_thread() is threading.main_thread()
 
 
@@ -27,7 +28,7 @@ def _in_main_thread() -> bool:
 def signals_deferred() -> Iterator[None]:
     """Hold SIGINT, SIGTERM and SIGHUP during the block, then deliver them to the handlers that
     were in place (main thread only; elsewhere a no-op)."""
-    if not _in_main_thread():
+    if not in_main_thread():
         yield
         return
     received: list[int] = []
