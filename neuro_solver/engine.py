@@ -193,8 +193,9 @@ class _Engine:
                 np.concatenate([net.fanout_eq, net.fanout_ineq]), net.axons_variable,
                 net.axons_dual)
         pat = self._pattern
-        args = (net.n, net.m_eq, m, pat.wx_ptr, pat.wx_idx, net.W_x.data, pat.wd_ptr,
-                pat.wd_idx, pat.dual_weights(net.W_dual), pat.scatter_duals, net.acc_x_init,
+        args = (net.n, net.m_eq, m, pat.wx_ptr, pat.wx_idx, kernel.narrow_weights(net.W_x.data),
+                pat.wd_ptr, pat.wd_idx, kernel.narrow_weights(pat.dual_weights(net.W_dual)),
+                pat.scatter_duals, net.acc_x_init,
                 self._acc_x[:n], x, w, gamma, net.lb if net.has_bounds else x,
                 net.ub if net.has_bounds else x, bool(net.has_bounds), pat.q_diagonal)
         tail = (bool(self.correct_warm_start_quirk), bool(self.count_events), pat.fan_x,

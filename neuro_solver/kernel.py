@@ -501,6 +501,18 @@ def dual_order(W_x: sp.csr_matrix, W_dual: sp.csc_matrix) -> np.ndarray | None:
     return positions
 
 
+def narrow_weights(weights: np.ndarray) -> np.ndarray:
+    """Integer weights as int32 when every one fits (the usual case: 8-bit mantissas aligned to a
+    shared exponent), else unchanged: the gathers then stream half the bytes, and the products
+    are still formed and summed in int64 (numba widens int32 * int64), so the sums are the same.
+    Float weights are returned as they are."""
+    if weights.dtype != np.int64 or weights.size == 0:
+        return weights
+    if int(weights.max()) > np.iinfo(np.int32).max or int(weights.min()) < np.iinfo(np.int32).min:
+        return weights
+    return weights.astype(np.int32)
+
+
 def unsigned_indices(indices: np.ndarray) -> np.ndarray:
     """CSR/CSC index arrays as unsigned integers: numba then skips the negative-index wraparound
     test on every access (measured 2x on the gathers at N = 100)."""

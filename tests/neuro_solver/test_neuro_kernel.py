@@ -195,3 +195,32 @@ def test_pattern_of_a_csc_matrix_is_its_csr_pattern():
     np.testing.assert_array_equal(pattern.indices, reference.indices)
     np.testing.assert_array_equal(pattern.rows, np.nonzero(dense)[0])
     np.testing.assert_array_equal(pattern.data_of(sp.csc_matrix(dense), "M"), reference.data)
+
+
+def test_weights_are_narrowed_to_int32_only_when_every_one_fits():
+    from neuro_solver.kernel import narrow_weights
+
+    small = np.array([-2**31, 5, 2**31 - 1], dtype=np.int64)
+    narrowed = narrow_weights(small)
+    assert narrowed.dtype == np.int32
+    np.testing.assert_array_equal(narrowed.astype(np.int64), small)
+    for wide in (np.array([0, 2**31]), np.array([-2**31 - 1, 0])):
+        assert narrow_weights(wide) is wide
+    floats = np.array([0.5, 2.0**40])
+    assert narrow_weights(floats) is floats
+
+
+def test_compiled_equals_scipy_with_weights_too_wide_for_int32():
+    qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=2, friction=True, bounds=True), seed=2)
+    solvers = {}
+    for backend in ("scipy", "compiled"):
+        solvers[backend] = NeuroSolver(NeuroSettings(backend=backend, iterations=4,
+                                                     scale_exponent=12))
+        solvers[backend].setup(qp)
+        net = solvers[backend].network
+        net.W_x.data <<= 24  # aligned weights of 32+ bits: the kernel keeps them in int64
+        net.W_dual.data <<= 24
+        assert np.abs(net.W_x.data).max() > 2**31
+    a, b = (solvers[k].solve() for k in ("scipy", "compiled"))
+    assert np.abs(a.extras["x_internal"]).max() > 2**24  # the wide weights reached the states
+    _assert_identical(a, b)
