@@ -32,7 +32,7 @@ from mpc import centroidal_indices as ix
 from mpc.exceptions import MpcError
 from mpc.qp_pattern import check_pattern, coo_to_csc_permutation
 from mpc.stage_layout import FOOT_VEL_ROWS, StageLayout
-from qp.problem import OBJECTIVE_CONSTANT_KEY, QP, VARIABLE_SCALE_KEY
+from qp.problem import HORIZON_KEY, OBJECTIVE_CONSTANT_KEY, QP, VARIABLE_SCALE_KEY
 from qp.residuals import BOUND_GROUPS_KEY
 
 NX, NU = ix.N_STATE, ix.N_INPUT
@@ -264,7 +264,7 @@ class CentroidalQpBuilder:
                   "joint_angle_rad": x_idx[:, ix.JOINTS].ravel()}
         for idx in groups.values():
             idx.flags.writeable = False
-        return {VARIABLE_SCALE_KEY: scale, BOUND_GROUPS_KEY: groups}
+        return {VARIABLE_SCALE_KEY: scale, BOUND_GROUPS_KEY: groups, HORIZON_KEY: lay.horizon}
 
     # ---- per tick --------------------------------------------------------------------------
     def build(

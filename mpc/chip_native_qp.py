@@ -42,7 +42,7 @@ from mpc.exceptions import MpcError
 from mpc.qp_pattern import check_pattern, coo_to_csc_permutation
 from mpc.relaxed_barrier import RelaxedBarrier, expand_force_barriers
 from mpc.stage_layout import StageLayout
-from qp.problem import OBJECTIVE_CONSTANT_KEY, QP, VARIABLE_SCALE_KEY
+from qp.problem import HORIZON_KEY, OBJECTIVE_CONSTANT_KEY, QP, VARIABLE_SCALE_KEY
 
 NX = ix.N_STATE
 NF = ix.N_FEET * ix.FORCE_DIM  # force inputs per stage
@@ -295,6 +295,7 @@ class ChipNativeQpBuilder:
 
     def _metadata(self, constant: float, barrier: Any) -> dict[str, Any]:
         return {VARIABLE_SCALE_KEY: self._variable_scale, OBJECTIVE_CONSTANT_KEY: constant,
+                HORIZON_KEY: self.layout.horizon,
                 "formulation": "chip_native_foot_rows" if self.keeps_foot_rows else "chip_native",
                 "barrier_value_at_linearization": float(np.sum(barrier.value))}
 

@@ -29,6 +29,9 @@ RowBlocks = tuple[tuple[str, int, int], ...]  # (name, first row, one past last 
 
 VARIABLE_SCALE_KEY = "variable_scale"
 OBJECTIVE_CONSTANT_KEY = "objective_constant"
+# An MPC QP's number of stages: its variables and row blocks repeat stage after stage (solvers may
+# lay out their data by stage; the emulator's compiled kernel does).
+HORIZON_KEY = "horizon"
 
 
 @dataclass(frozen=True, eq=False)
