@@ -32,8 +32,9 @@ from neuro_solver.curvature import (
     quantised_step_sizes,
     theory_step_sizes,
 )
-from neuro_solver.engine import FixedPointEngine, FloatEngine
+from neuro_solver.engine import FixedPointEngine, FloatEngine, resolve_backend
 from neuro_solver.exceptions import NeuroSolverError, PreconditioningError, QuantisationError
+from neuro_solver.interleaving import NeuronOrder, stage_interleaved_order
 from neuro_solver.network import Network
 from neuro_solver.preconditioning import PreconditionedProblem, Preconditioner
 from neuro_solver.quantisation import (
@@ -46,7 +47,7 @@ from neuro_solver.quantisation import (
 from neuro_solver.settings import NeuroSettings, StepSize, TextbookPipgSettings
 from neuro_solver.termination import SOLVED_TOLERANCE, certifies_infeasibility, range_problems
 from neuro_solver.textbook import run_textbook_pipg, step_size_sequences
-from qp.problem import QP
+from qp.problem import HORIZON_KEY, QP
 from qp.protocol import SolverCapabilities
 from qp.residuals import dual_residuals, stationarity, stationarity_terms
 from qp.result import SolverResult, SolveStatus, failed_result
@@ -286,6 +287,7 @@ class NeuroSolver(_PipgWorkspace):
         self._vector_overflow: tuple[str, ...] = ()
         self.quantised: QuantisedProblem | None = None
         self._row_groups: RowGroups | None = None
+        self._neuron_order: NeuronOrder | None = None
 
     def _ruiz_iterations(self) -> int:
         return self.settings.ruiz_iterations
@@ -335,6 +337,7 @@ class NeuroSolver(_PipgWorkspace):
             groups = (None if self._row_groups is None
                       else tuple(g for g, _ in self._row_groups))
             self.network = Network.empty_for(pre, dtype, layers, groups)
+            self._neuron_order = self._kernel_order(self.network)
         net = self.network
         assert net is not None  # internal invariant
         if s.precision == "fixed":
@@ -351,7 +354,30 @@ class NeuroSolver(_PipgWorkspace):
                                count_events=s.count_events,
                                correct_warm_start_quirk=s.correct_warm_start_quirk,
                                backend=s.backend, **({"sigma_delta": s.sigma_delta}
-                                                     if s.sigma_delta is not None else {}))
+                                                     if s.sigma_delta is not None else {}),
+                               **({"neuron_order": self._neuron_order}
+                                  if s.precision == "fixed" else {}))
+
+    @property
+    def kernel_layout(self) -> str:
+        """The compiled kernel's memory layout for the QP set up: "interleaved" (stage blocks
+        numbered position-major) or "stored" (the QP's order; also for the scipy path)."""
+        compiled = self._engine is not None and self._engine.backend == "compiled"
+        return "interleaved" if compiled and self._neuron_order is not None else "stored"
+
+    def _kernel_order(self, net: Network) -> NeuronOrder | None:
+        """The compiled fixed-point kernel's stage-interleaved neuron order, when the settings
+        ask for it and the QP declares a horizon whose row blocks match the network."""
+        s, qp = self.settings, self._qp
+        assert qp is not None  # internal invariant
+        horizon = qp.metadata.get(HORIZON_KEY)
+        if (s.precision != "fixed" or s.kernel_layout != "interleaved"
+                or resolve_backend(s.backend) != "compiled"
+                or not isinstance(horizon, (int, np.integer))
+                or (net.m_eq, net.m_in) != (qp.n_eq, qp.n_ineq)):
+            return None
+        return stage_interleaved_order(net.W_x, net.n, net.m_eq, net.m_in, int(horizon),
+                                       qp.eq_blocks, qp.ineq_blocks)
 
     def _step_report(self) -> dict[str, Any]:
         def one(step: StepSize | float | None) -> Any:
@@ -424,6 +450,7 @@ class NeuroSolver(_PipgWorkspace):
         extras: dict[str, Any] = {
             "precision": s.precision, "timesteps": 2 * run.iterations,
             "engine_backend": self._engine.backend,
+            "kernel_layout": self.kernel_layout,
             "extensions_used": used,
             "faithful_to_loihi": (s.precision == "fixed" and not used
                                   and not s.correct_warm_start_quirk and not beyond

@@ -36,6 +36,7 @@ from neuro_solver import kernel
 from neuro_solver import pipg_steps as steps
 from neuro_solver.counters import SolveCounters, count_out_of_range
 from neuro_solver.exceptions import SettingsError
+from neuro_solver.interleaving import NeuronOrder
 from neuro_solver.network import Network
 from neuro_solver.schedules import doublings_per_iteration, halvings_per_iteration
 from neuro_solver.settings import AlphaSchedule, BetaSchedule, SigmaDelta, StepSize
@@ -85,6 +86,19 @@ def accumulate_matvec(matrix: sp.csr_matrix | sp.csc_matrix, x: np.ndarray,
     kernel(n_row, n_col, matrix.indptr, matrix.indices, matrix.data, x, out)
 
 
+def _stored_order(order: NeuronOrder | None, x: np.ndarray, w: np.ndarray,
+                  gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """States in the kernel's neuron order, back in the stored order (new arrays)."""
+    if order is None:
+        return x, w, gamma
+    out = []
+    for values, index in ((x, order.variables), (w, order.rows), (gamma, order.rows)):
+        stored = np.empty_like(values)
+        stored[index] = values
+        out.append(stored)
+    return out[0], out[1], out[2]
+
+
 @dataclass
 class EngineRun:
     """Final neuron states of one run (internal units: scaled, preconditioned) and counters."""
@@ -130,6 +144,7 @@ class _Engine:
         self._mask_x = np.zeros((0, net.n), dtype=bool)
         self._mask_g = np.zeros((0, net.m_eq + net.m_in), dtype=bool)
         self._sent_dual = np.zeros(m, dtype=np.int64)  # the compiled kernel's scratch
+        self.neuron_order: NeuronOrder | None = None  # the compiled kernel's (None: stored)
 
     def run(self, x0: np.ndarray, iterations: int, w0: np.ndarray | None = None,
             on_iteration: IterationCallback | None = None) -> EngineRun:
@@ -179,37 +194,44 @@ class _Engine:
                       on_iteration: IterationCallback | None) -> EngineRun:
         net = self.network
         n, m = net.n, net.m_eq + net.m_in
-        x = np.array(x0, dtype=self.dtype)
-        w = np.zeros(m, dtype=self.dtype) if w0 is None else np.array(w0, dtype=self.dtype)
+        if self._pattern is None:  # the patterns never change after setup
+            self._pattern = kernel.KernelPattern.of(
+                net.W_x, net.W_dual, net.fanout_variable,
+                np.concatenate([net.fanout_eq, net.fanout_ineq]), net.axons_variable,
+                net.axons_dual, order=self.neuron_order)
+        pat = self._pattern
+        order = pat.order  # the kernel's neuron order: states go in and come out in the stored one
+        x = np.array(x0 if order is None else np.asarray(x0)[order.variables], dtype=self.dtype)
+        w = (np.zeros(m, dtype=self.dtype) if w0 is None else
+             np.array(w0 if order is None else np.asarray(w0)[order.rows], dtype=self.dtype))
         gamma = np.zeros(m, dtype=self.dtype)
+        bias = net.acc_x_init if order is None else net.acc_x_init[order.accumulators]
+        lb, ub = x, x
+        if net.has_bounds:
+            lb, ub = (net.lb, net.ub) if order is None else (net.lb[order.variables],
+                                                             net.ub[order.variables])
         counters = SolveCounters.zeros(iterations)
         halvings = halvings_per_iteration(self.alpha_schedule, iterations)
         doublings = doublings_per_iteration(self.beta_schedule, iterations)
         flags = np.array([0, -1, 0], dtype=np.int64)
         tally = np.zeros((5, iterations), dtype=np.int64)
-        if self._pattern is None:  # the patterns never change after setup
-            self._pattern = kernel.KernelPattern.of(
-                net.W_x, net.W_dual, net.fanout_variable,
-                np.concatenate([net.fanout_eq, net.fanout_ineq]), net.axons_variable,
-                net.axons_dual)
-        pat = self._pattern
-        args = (net.n, net.m_eq, m, pat.wx_ptr, pat.wx_idx, kernel.narrow_weights(net.W_x.data),
-                pat.wd_ptr, pat.wd_idx, kernel.narrow_weights(pat.dual_weights(net.W_dual)),
-                pat.scatter_duals, net.acc_x_init,
-                self._acc_x[:n], x, w, gamma, net.lb if net.has_bounds else x,
-                net.ub if net.has_bounds else x, bool(net.has_bounds), pat.q_diagonal)
+        wx, wd, run_w, run_wd = pat.weights(net.W_x, net.W_dual)
+        args = (net.n, net.m_eq, m, pat.wx_ptr, pat.wx_idx, wx, pat.wd_ptr, pat.wd_idx, wd,
+                pat.scatter_duals, bias, self._acc_x[:n], x, w, gamma, lb, ub,
+                bool(net.has_bounds), pat.q_diagonal)
         tail = (bool(self.correct_warm_start_quirk), bool(self.count_events), pat.fan_x,
                 pat.fan_g, pat.axons_x, pat.axons_g, tally, flags, self._sent_dual,
                 self._acc_x[n:])
         middle = self._kernel_parameters(halvings, doublings)
         coding, sent = self._coding(x, gamma)
+        runs = self._kernel_runs((*pat.run_arrays(), run_w, run_wd))
         run_kernel = self._kernel_function()
         if on_iteration is None:
-            run_kernel(0, iterations, *args, *middle, *tail, *coding)
+            run_kernel(0, iterations, *args, *middle, *tail, *coding, *runs)
         else:
             for j in range(iterations):
-                run_kernel(j, j + 1, *args, *middle, *tail, *coding)
-                on_iteration(j, x, w, gamma)
+                run_kernel(j, j + 1, *args, *middle, *tail, *coding, *runs)
+                on_iteration(j, *_stored_order(order, x, w, gamma))
         (counters.messages_variable, counters.messages_eq, counters.messages_ineq,
          counters.synops, counters.packets) = tally
         counters.out_of_range_values = int(flags[0])
@@ -222,12 +244,18 @@ class _Engine:
             counters.sigma_delta = {"plain_messages": plain,
                                     "messages_saved": plain - counters.total_messages,
                                     "max_abs_error": error}
+        x, w, gamma = _stored_order(order, x, w, gamma)
         return EngineRun(x=x, w=w, gamma=gamma, counters=counters, iterations=iterations)
 
     def _coding(self, x: np.ndarray,
                 gamma: np.ndarray) -> tuple[tuple, tuple[np.ndarray, np.ndarray] | None]:
         """The kernel's message-coding arguments and the receivers' copies (None: plain)."""
         return (), None
+
+    def _kernel_runs(self, runs: tuple) -> tuple:
+        """The kernel's diagonal-run arguments (the float twin takes none: it keeps scipy's
+        order of additions)."""
+        return ()
 
     def _kernel_function(self) -> Callable:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -293,9 +321,13 @@ class FixedPointEngine(_Engine):
     def __init__(self, network: Network, alpha: StepSize, beta: StepSize,
                  alpha_schedule: AlphaSchedule, beta_schedule: BetaSchedule,
                  count_events: bool = True, correct_warm_start_quirk: bool = False,
-                 backend: str = "scipy", sigma_delta: SigmaDelta | None = None) -> None:
+                 backend: str = "scipy", sigma_delta: SigmaDelta | None = None,
+                 neuron_order: NeuronOrder | None = None) -> None:
+        """neuron_order: the compiled kernel's memory layout (`interleaving`); the results are
+        the same in any order."""
         super().__init__(network, alpha_schedule, beta_schedule, count_events,
                          correct_warm_start_quirk, backend)
+        self.neuron_order = neuron_order
         if sigma_delta is not None and self.backend != "compiled":
             raise SettingsError("sigma_delta coding runs on the compiled backend only "
                                 f"(this engine runs {self.backend!r})")
@@ -317,6 +349,9 @@ class FixedPointEngine(_Engine):
 
     def _kernel_function(self) -> Callable:
         return kernel.fixed_iterations
+
+    def _kernel_runs(self, runs: tuple) -> tuple:
+        return runs
 
     def _kernel_parameters(self, halvings: np.ndarray, doublings: np.ndarray) -> tuple:
         net = self.network

@@ -33,6 +33,7 @@ try:
 except ImportError:  # pragma: no cover - numba is a dependency; the scipy path is the fallback
     numba = None
 
+from neuro_solver.interleaving import DiagonalRuns, NeuronOrder, diagonal_runs
 from neuro_solver.quantisation import STATE_MAX, STATE_MIN
 
 KERNEL_AVAILABLE = numba is not None
@@ -103,10 +104,14 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                      row_shift, c_shift, alpha_m, alpha_shift, halvings,
                      beta_m, beta_shift, doublings, first_products,
                      count, fan_x, fan_g, axons_x, axons_g, tally, flags, sent_g,
-                     acc_g, sigma_delta, threshold0, halving_iterations, x_sent, gamma_sent):
+                     acc_g, sigma_delta, threshold0, halving_iterations, x_sent, gamma_sent,
+                     run_row, run_col, run_len, run_off, run_w, run_wd):
     """Iterations [j0, j1) of the integer engine, in place on x, w, gamma (int64).
 
-    wx_*: CSR of W_x = [Q; A; G]. The A' gamma product, by `scatter_duals`: True, each
+    wx_*: CSR of W_x = [Q; A; G] less the entries on diagonal runs (run_*: see
+    `interleaving.DiagonalRuns`; run_w and run_wd their W_x and W_dual weights), which add
+    A x and A' gamma along contiguous rows and columns. Weights are int32 or int64. The A' gamma
+    product of the CSR entries, by `scatter_duals`: True, each
     constraint row scatters its gamma along the entries it gathered x from (wd_dat: W_dual's
     weights in the order of W_x's A and G entries; wd_ptr, wd_idx unused), skipped for a zero
     gamma; False, each variable neuron gathers along its row of W_dual (wd_*: that CSR). Integer
@@ -175,6 +180,12 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                             break
                         s += wx_dat[jj] * x_sent[col]
                 acc_g[c] = s
+            for g in range(run_row.shape[0]):
+                r0 = run_row[g]
+                c0 = run_col[g]
+                o0 = run_off[g]
+                for k in range(run_len[g]):
+                    acc_g[r0 + k] += run_w[o0 + k] * x_sent[c0 + k]
         b = beta_m << doublings[j]
         for c in range(m_eq):
             om = ((acc_g[c] >> row_shift) * b) >> beta_shift
@@ -221,6 +232,12 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                             break
                         s += wd_dat[jj] * gamma_sent[col]
                 acc[i] = s
+        for g in range(run_row.shape[0]):
+            r0 = run_row[g]
+            c0 = run_col[g]
+            o0 = run_off[g]
+            for k in range(run_len[g]):
+                acc[c0 + k] += run_wd[o0 + k] * gamma_sent[r0 + k]
         sent_eq = 0
         sent_in = 0
         ops = 0
@@ -411,21 +428,28 @@ class KernelPattern:
     """The index arrays the kernel walks, built once per network (the patterns are fixed).
 
     Attributes:
-        wx_ptr, wx_idx: CSR of W_x = [Q; A; G] (rows: receivers at t = 2j+1).
-        scatter_duals: how the kernel forms A' gamma. True when most constraint entries sit in
-            rows shorter than `LONG_ROW` (sparse stage couplings, many inactive inequalities):
-            each row scatters its gamma along its own entries, a zero gamma costs nothing.
-            False (long, dense dynamics rows): each variable gathers along its row of W_dual,
-            which vectorises.
+        wx_ptr, wx_idx: CSR of W_x = [Q; A; G] (rows: receivers at t = 2j+1), in the kernel's
+            neuron order, less the entries on `runs`.
+        scatter_duals: how the kernel forms A' gamma over those CSR entries. True when most
+            constraint entries sit in rows shorter than `LONG_ROW` (sparse stage couplings,
+            many inactive inequalities), and always with a stage-interleaved order (few CSR
+            entries are left): each row scatters its gamma along its own entries, a zero gamma
+            costs nothing. False (long, dense dynamics rows): each variable gathers along its
+            row of W_dual, which vectorises.
         wd_ptr, wd_idx: CSR of W_dual (its rows: the variable neurons; entries by ascending
             column, the order scipy's csc_matvec adds them in); used when not scatter_duals.
+        wx_positions: W_x.data[wx_positions] lists the CSR's weights; None: W_x.data itself.
         wd_order: W_dual.data[wd_order] lists W_dual's weights in the order the kernel reads
             them (W_x's constraint entries when scattering, the CSR above when gathering); None
             when that is W_dual's own order, so no copy is made per solve.
+        order: the kernel's neuron order (`interleaving.NeuronOrder`); None: the stored order.
+        runs: the diagonal runs of the constraint rows in that order (`interleaving.DiagonalRuns`,
+            positions into W_x.data in `runs.entries`); run_dual the W_dual.data positions of
+            their entries. Empty in the stored order.
         q_diagonal: every row of Q holds exactly its diagonal entry (the MPC cost), so Q x is
             one pass over the diagonal.
-        fan_x, fan_g: the senders' fan-outs (int64).
-        axons_x, axons_g: the connection processes each sender feeds (int64).
+        fan_x, fan_g: the senders' fan-outs (int64), in the kernel's order.
+        axons_x, axons_g: the connection processes each sender feeds, in the kernel's order.
     """
 
     wx_ptr: np.ndarray
@@ -439,37 +463,108 @@ class KernelPattern:
     fan_g: np.ndarray
     axons_x: np.ndarray
     axons_g: np.ndarray
+    wx_positions: np.ndarray | None = None
+    order: NeuronOrder | None = None
+    runs: DiagonalRuns | None = None
+    run_dual: np.ndarray | None = None
 
     @classmethod
     def of(cls, W_x: sp.csr_matrix, W_dual: sp.csc_matrix, fanout_variable: np.ndarray,
            fanout_dual: np.ndarray, axons_variable: np.ndarray,
-           axons_dual: np.ndarray) -> KernelPattern:
+           axons_dual: np.ndarray, order: NeuronOrder | None = None) -> KernelPattern:
+        """The stored order's pattern, or with `order` the interleaved one: its constraint
+        entries on diagonal runs summed along the runs, the others by the CSR rows."""
         n = W_x.shape[1]
-        q_diagonal = bool(np.array_equal(W_x.indptr[: n + 1], np.arange(n + 1))
-                          and np.array_equal(W_x.indices[:n], np.arange(n)))
+        fan_x = np.rint(fanout_variable).astype(np.int64)
+        fan_g = np.rint(fanout_dual).astype(np.int64)
+        axons_x = np.asarray(axons_variable, dtype=np.int64)
+        axons_g = np.asarray(axons_dual, dtype=np.int64)
+        if order is not None:
+            return cls._interleaved(W_x, W_dual, fan_x, fan_g, axons_x, axons_g, order)
+        q_diagonal = _q_is_diagonal(W_x.indptr, W_x.indices, n)
         lengths = np.diff(W_x.indptr[n:])
         scatter = bool(2 * lengths[lengths < LONG_ROW].sum() > lengths.sum())
         if scatter:
             wd_ptr = wd_idx = np.zeros(1, dtype=np.uint32)
-            order = dual_order(W_x, W_dual)
+            dual = dual_order(W_x, W_dual)
         else:
             positions = sp.csc_matrix((np.arange(W_dual.nnz, dtype=np.int64), W_dual.indices,
                                        W_dual.indptr), shape=W_dual.shape).tocsr()
             positions.sort_indices()
             wd_ptr = unsigned_indices(positions.indptr)
             wd_idx = unsigned_indices(positions.indices)
-            order = np.asarray(positions.data, dtype=np.int64)
+            dual = np.asarray(positions.data, dtype=np.int64)
         return cls(wx_ptr=unsigned_indices(W_x.indptr), wx_idx=unsigned_indices(W_x.indices),
-                   scatter_duals=scatter, wd_ptr=wd_ptr, wd_idx=wd_idx, wd_order=order,
-                   q_diagonal=q_diagonal,
-                   fan_x=np.rint(fanout_variable).astype(np.int64),
-                   fan_g=np.rint(fanout_dual).astype(np.int64),
-                   axons_x=np.asarray(axons_variable, dtype=np.int64),
-                   axons_g=np.asarray(axons_dual, dtype=np.int64))
+                   scatter_duals=scatter, wd_ptr=wd_ptr, wd_idx=wd_idx, wd_order=dual,
+                   q_diagonal=q_diagonal, fan_x=fan_x, fan_g=fan_g, axons_x=axons_x,
+                   axons_g=axons_g)
+
+    @classmethod
+    def _interleaved(cls, W_x: sp.csr_matrix, W_dual: sp.csc_matrix, fan_x: np.ndarray,
+                     fan_g: np.ndarray, axons_x: np.ndarray, axons_g: np.ndarray,
+                     order: NeuronOrder) -> KernelPattern:
+        n = W_x.shape[1]
+        first = int(W_x.indptr[n])
+        dual = dual_order(W_x, W_dual)
+        if dual is None:
+            dual = np.arange(W_x.nnz - first, dtype=np.int64)
+        # positions of W_x.data in the new order: a CSR matrix holding positions as its values
+        # (one-based, so that no position is a zero that indexing might drop)
+        positions = sp.csr_matrix((np.arange(1, W_x.nnz + 1, dtype=np.int64), W_x.indices,
+                                   W_x.indptr), shape=W_x.shape)[order.accumulators][:, order.variables]
+        positions.sort_indices()
+        if positions.nnz != W_x.nnz:
+            raise ValueError(f"the neuron order keeps {positions.nnz} of W_x's {W_x.nnz} entries")
+        ptr, idx, pos = positions.indptr, positions.indices, positions.data - 1
+        head = int(ptr[n])
+        runs = diagonal_runs(ptr[n:] - head, idx[head:])
+        keep = np.concatenate([np.ones(head, dtype=bool), ~runs.in_run])
+        row_of = np.repeat(np.arange(ptr.size - 1), np.diff(ptr))
+        kept_ptr = np.concatenate([[0], np.cumsum(np.bincount(row_of[keep],
+                                                              minlength=ptr.size - 1))])
+        kept_pos = pos[keep]
+        run_pos = pos[head:][runs.entries]
+        runs = DiagonalRuns(row=runs.row, col=runs.col, length=runs.length, offset=runs.offset,
+                            entries=run_pos, in_run=runs.in_run)
+        return cls(wx_ptr=unsigned_indices(kept_ptr), wx_idx=unsigned_indices(idx[keep]),
+                   scatter_duals=True, wd_ptr=np.zeros(1, dtype=np.uint32),
+                   wd_idx=np.zeros(1, dtype=np.uint32),
+                   wd_order=dual[kept_pos[int(kept_ptr[n]):] - first],
+                   q_diagonal=_q_is_diagonal(kept_ptr, idx[keep], n),
+                   fan_x=fan_x[order.variables], fan_g=fan_g[order.rows],
+                   axons_x=axons_x[order.variables], axons_g=axons_g[order.rows],
+                   wx_positions=kept_pos, order=order, runs=runs,
+                   run_dual=dual[run_pos - first])
+
+    def weights(self, W_x: sp.csr_matrix, W_dual: sp.csc_matrix
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The kernel's weights from the network's current values (they change per QP): the
+        CSR's, the A' products', and the runs' W_x and W_dual weights, narrowed when they fit."""
+        wx = W_x.data if self.wx_positions is None else W_x.data[self.wx_positions]
+        if self.runs is None:
+            empty = wx[:0]
+            run_w, run_wd = empty, empty
+        else:
+            run_w, run_wd = W_x.data[self.runs.entries], W_dual.data[self.run_dual]
+        return (narrow_weights(wx), narrow_weights(self.dual_weights(W_dual)),
+                narrow_weights(run_w), narrow_weights(run_wd))
+
+    def run_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(row, col, length, offset) of the runs; empty arrays in the stored order."""
+        if self.runs is None:
+            empty = np.zeros(0, dtype=np.uint64)
+            return empty, empty, empty, empty
+        r = self.runs
+        return r.row, r.col, r.length, r.offset
 
     def dual_weights(self, W_dual: sp.csc_matrix) -> np.ndarray:
         """W_dual's values in the order the kernel reads them (the values change per QP)."""
         return W_dual.data if self.wd_order is None else W_dual.data[self.wd_order]
+
+
+def _q_is_diagonal(indptr: np.ndarray, indices: np.ndarray, n: int) -> bool:
+    return bool(np.array_equal(indptr[: n + 1], np.arange(n + 1))
+                and np.array_equal(indices[:n], np.arange(n)))
 
 
 def dual_order(W_x: sp.csr_matrix, W_dual: sp.csc_matrix) -> np.ndarray | None:
@@ -501,6 +596,9 @@ def dual_order(W_x: sp.csr_matrix, W_dual: sp.csc_matrix) -> np.ndarray | None:
     return positions
 
 
+_INT32_MAX, _INT32_MIN = 2**31 - 1, -(2**31)
+
+
 def narrow_weights(weights: np.ndarray) -> np.ndarray:
     """Integer weights as int32 when every one fits (the usual case: 8-bit mantissas aligned to a
     shared exponent), else unchanged: the gathers then stream half the bytes, and the products
@@ -508,7 +606,7 @@ def narrow_weights(weights: np.ndarray) -> np.ndarray:
     Float weights are returned as they are."""
     if weights.dtype != np.int64 or weights.size == 0:
         return weights
-    if int(weights.max()) > np.iinfo(np.int32).max or int(weights.min()) < np.iinfo(np.int32).min:
+    if int(weights.max()) > _INT32_MAX or int(weights.min()) < _INT32_MIN:
         return weights
     return weights.astype(np.int32)
 

@@ -21,6 +21,7 @@ TEXTBOOK_SCHEDULES: tuple[str, ...] = ("constant", "theory")
 WEIGHT_ROUNDINGS: tuple[str, ...] = ("floor", "nearest")  # mirrored in quantisation
 PRECONDITIONERS: tuple[str, ...] = ("lava", "kkt")  # mirrored in preconditioning
 ENGINE_BACKENDS: tuple[str, ...] = ("auto", "compiled", "scipy")  # mirrored in engine
+KERNEL_LAYOUTS: tuple[str, ...] = ("interleaved", "stored")
 WEIGHT_EXPONENT_MODES: tuple[str, ...] = ("matrix", "block", "row")  # mirrored in quantisation
 MAX_WEIGHT_SYNAPSES = 3  # mirrored in quantisation
 
@@ -270,6 +271,12 @@ class NeuroSettings:
             iteration), "scipy" (the reference implementation in `neuro_solver.engine`, scipy
             mat-vecs and numpy updates) or "auto" (compiled when numba imports, else scipy).
             Results name the one that ran in `extras["engine_backend"]`.
+        kernel_layout: the compiled fixed-point kernel's memory layout (host software only; the
+            results are bit for bit the same): "interleaved" numbers a QP's stage blocks
+            position-major when the QP declares its horizon (`qp.metadata["horizon"]`) and its
+            row blocks, so stage-repeated synapses are summed along contiguous diagonal runs
+            (`neuro_solver.interleaving`); "stored" keeps the QP's own order. Results name the
+            one used in `extras["kernel_layout"]`.
     """
 
     precision: Precision = "fixed"
@@ -293,10 +300,14 @@ class NeuroSettings:
     weight_synapses: int = 1
     sigma_delta: SigmaDelta | None = None
     backend: str = "auto"
+    kernel_layout: str = "interleaved"
 
     def __post_init__(self) -> None:
         if self.backend not in ENGINE_BACKENDS:
             raise SettingsError(f"backend must be one of {ENGINE_BACKENDS}, got {self.backend!r}")
+        if self.kernel_layout not in KERNEL_LAYOUTS:
+            raise SettingsError(f"kernel_layout must be one of {KERNEL_LAYOUTS}, got "
+                                f"{self.kernel_layout!r}")
         if self.weight_exponents not in WEIGHT_EXPONENT_MODES:
             raise SettingsError(f"weight_exponents must be one of {WEIGHT_EXPONENT_MODES}, got "
                                 f"{self.weight_exponents!r}")

@@ -82,7 +82,14 @@ def _identical(solvers: dict[str, Any], iterations: int) -> bool:
                and first.counters.as_dict() == r.counters.as_dict() for r in runs[1:])
 
 
-BACKENDS = ("scipy", "compiled")
+# What `--backends` names: the engine's two backends, and the compiled kernel in the QP's stored
+# neuron order (the kernel before the stage-interleaved layout), for side-by-side ratios.
+BACKEND_SETTINGS: dict[str, dict[str, str]] = {
+    "scipy": {"backend": "scipy"},
+    "compiled-stored": {"backend": "compiled", "kernel_layout": "stored"},
+    "compiled": {"backend": "compiled"},
+}
+BACKENDS = tuple(BACKEND_SETTINGS)
 
 
 def run_bench(horizons: list[int], qp_dir: Path | None, iterations: int, repeats: int,
@@ -115,7 +122,7 @@ def run_bench(horizons: list[int], qp_dir: Path | None, iterations: int, repeats
             for backend in backends:
                 solvers[backend] = NeuroSolver(NeuroSettings(
                     precision=precision, iterations=iterations, scale_exponent=12,
-                    count_events=count_events, backend=backend))
+                    count_events=count_events, **BACKEND_SETTINGS[backend]))
                 solvers[backend].setup(qp)
             runners = {"floor": floor, **{b: _engine_runner(s) for b, s in solvers.items()}}
             t = time_side_by_side(runners, iterations, repeats)
@@ -134,5 +141,9 @@ def run_bench(horizons: list[int], qp_dir: Path | None, iterations: int, repeats
                 row[f"{backend}_over_floor"] = _median_ratio(t[backend], t["floor"])
             if "scipy" in backends and "compiled" in backends:
                 row["scipy_over_compiled"] = _median_ratio(t["scipy"], t["compiled"])
+            if "compiled-stored" in backends and "compiled" in backends:
+                row["stored_over_interleaved"] = _median_ratio(t["compiled-stored"], t["compiled"])
+            if "compiled" in solvers:
+                row["kernel_layout"] = solvers["compiled"].kernel_layout
             rows.append(row)
     return rows

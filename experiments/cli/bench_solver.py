@@ -31,7 +31,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--with-uncounted", action="store_true",
                         help="also time runs with event counting off")
     parser.add_argument("--backends", default=",".join(BACKENDS),
-                        help="engine backends to time side by side (scipy, compiled)")
+                        help="engine backends to time side by side: scipy, compiled-stored "
+                             "(the compiled kernel in the QP's stored neuron order), compiled")
     parser.add_argument("--seed", type=nonnegative_int, default=0)
     parser.add_argument("--out", type=Path, default=Path("bench_solver.json"))
     q = parser.add_argument_group("host QP solvers (--qp-solvers)")
@@ -98,15 +99,21 @@ def run(args: argparse.Namespace) -> int:
           f"{'synapses':>9} {'(paper)':>8} {'floor [us]':>10}"
           + "".join(f" {b + ' [us]':>14}" for b in backends)
           + "".join(f" {b + '/floor':>14}" for b in backends)
-          + (f" {'scipy/compiled':>14} {'identical':>9}" if len(backends) > 1 else ""))
+          + (f" {'scipy/compiled':>14}" if {"scipy", "compiled"} <= set(backends) else "")
+          + (f" {'stored/interl.':>14}" if {"compiled-stored", "compiled"} <= set(backends)
+             else "")
+          + (f" {'identical':>9}" if len(backends) > 1 else ""))
     for r in rows:
         line = (f"{r['qp']:>10} {r['precision']:>9} {r['counters']!s:>8} {r['n']:>6} "
                 f"{r['neurons']:>8} {r['paper_neurons']!s:>8} {r['synapses']:>9} "
                 f"{r['paper_synapses']!s:>8} {r['floor_time_s'] * 1e6:>10.1f}"
                 + "".join(f" {r[b + '_time_s'] * 1e6:>14.1f}" for b in backends)
                 + "".join(f" {r[b + '_over_floor']:>14.2f}" for b in backends))
+        for key in ("scipy_over_compiled", "stored_over_interleaved"):
+            if key in r:
+                line += f" {r[key]:>14.2f}"
         if len(backends) > 1:
-            line += f" {r['scipy_over_compiled']:>14.2f} {r['bit_identical']!s:>9}"
+            line += f" {r['bit_identical']!s:>9}"
         print(line)
     write_json(args.out, {"iterations": args.iterations, "repeats": args.repeats,
                           "backends": list(backends), "rows": rows,

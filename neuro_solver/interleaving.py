@@ -1,0 +1,154 @@
+"""A neuron order for the compiled kernel in which an MPC QP's stage-repeated synapses lie on long
+diagonals, and the diagonal runs of a pattern.
+
+An MPC QP stores its variables and each block of constraint rows stage after stage, so a synapse
+that repeats every stage is a chain of entries (r0 + k S_r, c0 + k S_x), k = 0, 1, ...: in the
+stored order the kernel must gather them one by one. Numbering every stage block's neurons
+position-major instead ((position in the stage) * stages + stage) turns each such chain into a
+run (r, c), (r + 1, c + 1), ... of consecutive rows and columns, which the kernel sums with
+contiguous, vectorised loops (docs/chip-energy-precision.md, section 1). The order is the
+kernel's memory layout only: integer sums are exact in any order, so results are bit for bit
+those of the stored order, and the engine hands states back in the stored order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+# Diagonal runs shorter than this stay in the kernel's CSR rows: a run's loop set-up costs about
+# what gathering a few entries does.
+MIN_RUN = 8
+
+
+@dataclass(frozen=True)
+class NeuronOrder:
+    """The kernel's neuron order: variables[i] and rows[i] are the stored indices of the i-th
+    variable and constraint neuron (rows: equality rows first, then inequality rows, as stored)."""
+
+    variables: np.ndarray
+    rows: np.ndarray
+    accumulators: np.ndarray = field(init=False, repr=False)  # of [variables; constraint rows]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "accumulators",
+                           np.concatenate([self.variables, self.variables.size + self.rows]))
+
+
+@dataclass(frozen=True)
+class DiagonalRuns:
+    """Runs of at least `MIN_RUN` entries (r0 + k, c0 + k) in a CSR pattern.
+
+    Attributes:
+        row, col, length, offset: per run, its first entry's row and column, its length, and
+            where its entries start in `entries` (uint64: unsigned indices spare the kernel
+            numba's negative-index test, which would keep its loops from vectorising).
+        entries: the CSR positions of the runs' entries, run after run.
+        in_run: per CSR entry, whether it belongs to a run.
+    """
+
+    row: np.ndarray
+    col: np.ndarray
+    length: np.ndarray
+    offset: np.ndarray
+    entries: np.ndarray
+    in_run: np.ndarray
+
+    @property
+    def coverage(self) -> float:
+        return float(self.in_run.mean()) if self.in_run.size else 0.0
+
+
+def diagonal_runs(indptr: np.ndarray, indices: np.ndarray, min_length: int = MIN_RUN
+                  ) -> DiagonalRuns:
+    """The diagonal runs of a CSR pattern (entries sorted by column within each row)."""
+    rows = np.repeat(np.arange(indptr.size - 1, dtype=np.int64), np.diff(indptr))
+    diag = indices.astype(np.int64) - rows
+    order = np.lexsort((rows, diag))  # by diagonal, then row
+    d, r = diag[order], rows[order]
+    breaks = np.flatnonzero((np.diff(d) != 0) | (np.diff(r) != 1)) + 1
+    starts = np.concatenate([[0], breaks]).astype(np.int64)
+    ends = np.concatenate([breaks, [d.size]]).astype(np.int64)
+    keep = (ends - starts) >= min_length
+    starts, ends = starts[keep], ends[keep]
+    length = ends - starts
+    entries = order[np.concatenate([np.arange(s, e) for s, e in zip(starts, ends)])
+                    if starts.size else np.zeros(0, dtype=np.int64)]
+    in_run = np.zeros(indices.size, dtype=bool)
+    in_run[entries] = True
+    first_row = r[starts]
+    return DiagonalRuns(row=first_row.astype(np.uint64),
+                        col=(d[starts] + first_row).astype(np.uint64),
+                        length=length.astype(np.uint64),
+                        offset=(np.cumsum(length) - length).astype(np.uint64),
+                        entries=entries.astype(np.int64), in_run=in_run)
+
+
+def position_major(start: int, size: int, stages: int) -> np.ndarray:
+    """Stored indices of a block of `stages` stages of `size` neurons, position-major."""
+    return start + (np.arange(stages)[None, :] * size + np.arange(size)[:, None]).ravel()
+
+
+def _row_order(m_eq: int, m_in: int, horizon: int,
+               blocks: tuple[tuple[tuple[str, int, int], ...], ...]) -> np.ndarray | None:
+    """Every declared row block of a multiple of `horizon` rows numbered position-major, other
+    rows as stored; None when the blocks do not tile the rows or none of them interleaves."""
+    order = []
+    interleaved = False
+    for (base, m), declared in zip(((0, m_eq), (m_eq, m_in)), blocks):
+        at = 0
+        for _, first, last in sorted(declared, key=lambda b: b[1]):
+            if first < at or last > m or last < first:
+                return None
+            order.append(np.arange(base + at, base + first))
+            size = last - first
+            if size > horizon and size % horizon == 0:
+                order.append(position_major(base + first, size // horizon, horizon))
+                interleaved = True
+            else:
+                order.append(np.arange(base + first, base + last))
+            at = last
+        order.append(np.arange(base + at, base + m))
+    return np.concatenate(order).astype(np.int64) if interleaved else None
+
+
+def _coverage(W_x: sp.csr_matrix, n: int, order: NeuronOrder) -> float:
+    rows = W_x[n + order.rows][:, order.variables]
+    rows.sort_indices()
+    return diagonal_runs(rows.indptr, rows.indices).coverage
+
+
+def stage_interleaved_order(W_x: sp.csr_matrix, n: int, m_eq: int, m_in: int, horizon: int,
+                            eq_blocks: tuple[tuple[str, int, int], ...],
+                            ineq_blocks: tuple[tuple[str, int, int], ...]) -> NeuronOrder | None:
+    """The position-major order of a horizon-`horizon` QP, or None when it puts no more synapses
+    on diagonal runs than the stored order does.
+
+    The constraint rows come from the QP's declared row blocks; the variables are taken to be a
+    leading block (the initial state, possibly empty) and `horizon` stages of S variables, S
+    chosen among the sizes that fit by the share of synapses it puts on runs.
+
+    Args:
+        W_x: the fused [Q; A; G] pattern (CSR, n columns).
+        eq_blocks, ineq_blocks: (name, first row, one past the last row) within A and G.
+    """
+    if horizon < 2 or n < horizon:
+        return None
+    rows = _row_order(m_eq, m_in, horizon, (eq_blocks, ineq_blocks))
+    if rows is None:
+        return None
+    W_x = sp.csr_matrix(W_x)
+    stored = NeuronOrder(np.arange(n, dtype=np.int64), np.arange(m_eq + m_in, dtype=np.int64))
+    best, best_coverage = None, _coverage(W_x, n, stored)
+    for size in range(-(-n // (horizon + 1)), n // horizon + 1):
+        lead = n - horizon * size
+        if size < 1 or lead < 0:
+            continue
+        variables = np.concatenate([np.arange(lead), position_major(lead, size, horizon)])
+        candidate = NeuronOrder(variables.astype(np.int64), rows)
+        coverage = _coverage(W_x, n, candidate)
+        if coverage > best_coverage:
+            best, best_coverage = candidate, coverage
+    return best

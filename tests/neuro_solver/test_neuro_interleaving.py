@@ -1,0 +1,140 @@
+"""The compiled kernel's stage-interleaved layout: diagonal runs against their definition, the
+order against the QP's stage structure, and the layout's solves against the scipy path and the
+stored layout (bit for bit, counters included)."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from experiments.benchmarks.synthetic_qp import SyntheticMpcSpec, synthetic_mpc_qp
+from neuro_solver.adapter import NeuroSolver
+from neuro_solver.exceptions import SettingsError
+from neuro_solver.interleaving import (
+    MIN_RUN,
+    diagonal_runs,
+    position_major,
+    stage_interleaved_order,
+)
+from neuro_solver.settings import NeuroSettings, SigmaDelta
+
+
+def _run_membership_by_definition(dense: np.ndarray, min_length: int) -> np.ndarray:
+    """Per stored entry (CSR order), whether its maximal run along (1, 1) has min_length
+    entries: walk up and down the diagonal from the entry."""
+    rows, cols = np.nonzero(dense)
+    out = []
+    for r, c in zip(rows, cols):
+        up = 0
+        while r - up - 1 >= 0 and c - up - 1 >= 0 and dense[r - up - 1, c - up - 1]:
+            up += 1
+        down = 0
+        while (r + down + 1 < dense.shape[0] and c + down + 1 < dense.shape[1]
+               and dense[r + down + 1, c + down + 1]):
+            down += 1
+        out.append(up + down + 1 >= min_length)
+    return np.array(out)
+
+
+def test_diagonal_runs_match_their_definition_on_random_patterns():
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        m, n = rng.integers(5, 40, size=2)
+        dense = (rng.random((m, n)) < 0.15).astype(np.int64)
+        for k in rng.integers(-n + 1, m, size=3):  # a few long diagonals
+            dense += np.eye(m, n, k=-k, dtype=np.int64)
+        dense = (dense > 0).astype(np.int64)
+        A = sp.csr_matrix(dense)
+        runs = diagonal_runs(A.indptr, A.indices, min_length=4)
+        np.testing.assert_array_equal(runs.in_run, _run_membership_by_definition(dense, 4))
+        rows = np.repeat(np.arange(m), np.diff(A.indptr))
+        for g in range(runs.row.size):  # every run: consecutive rows and columns, in order
+            start, length = int(runs.offset[g]), int(runs.length[g])
+            entries = runs.entries[start:start + length]
+            np.testing.assert_array_equal(rows[entries], int(runs.row[g]) + np.arange(length))
+            np.testing.assert_array_equal(A.indices[entries], int(runs.col[g]) + np.arange(length))
+        assert sorted(runs.entries) == list(np.flatnonzero(runs.in_run))
+
+
+def test_position_major_lists_each_position_across_the_stages():
+    np.testing.assert_array_equal(position_major(10, 3, 2), [10, 13, 11, 14, 12, 15])
+
+
+def test_interleaved_order_puts_stage_repeated_synapses_on_runs():
+    qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=12, friction=True, bounds=True), seed=3)
+    solver = NeuroSolver(NeuroSettings(iterations=1))
+    solver.setup(qp)
+    net = solver.network
+    order = stage_interleaved_order(net.W_x, net.n, net.m_eq, net.m_in, 12, qp.eq_blocks,
+                                    qp.ineq_blocks)
+    assert order is not None
+    assert sorted(order.variables) == list(range(net.n))
+    assert sorted(order.rows) == list(range(net.m_eq + net.m_in))
+    assert set(order.rows[:net.m_eq]) == set(range(net.m_eq))  # equality rows stay first
+    # 24 initial states, then 12 stages of 48 variables, numbered position-major
+    np.testing.assert_array_equal(order.variables[:24], np.arange(24))
+    np.testing.assert_array_equal(order.variables[24:24 + 12], 24 + 48 * np.arange(12))
+
+    def coverage(variables, rows):
+        A = sp.csr_matrix(net.W_x)[net.n + rows][:, variables]
+        A.sort_indices()
+        return diagonal_runs(A.indptr, A.indices, MIN_RUN).coverage
+
+    stored = coverage(np.arange(net.n), np.arange(net.m_eq + net.m_in))
+    assert coverage(order.variables, order.rows) > max(0.9, stored + 0.3)
+    # nothing to interleave: blocks that do not tile the rows, or a horizon of one stage
+    assert stage_interleaved_order(net.W_x, net.n, net.m_eq, net.m_in, 12,
+                                   (("a", 0, net.m_eq + 5),), qp.ineq_blocks) is None
+    assert stage_interleaved_order(net.W_x, net.n, net.m_eq, net.m_in, 1, qp.eq_blocks,
+                                   qp.ineq_blocks) is None
+
+
+def _solve(qp, warm=None, trace=(), **settings):
+    solver = NeuroSolver(NeuroSettings(**settings))
+    solver.setup(qp)
+    if warm is not None:
+        solver.warm_start(*warm)
+    return solver.solve(trace=trace)
+
+
+def _assert_same(a, b):
+    assert a.status == b.status
+    for name in ("x", "y_eq", "y_ineq"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    np.testing.assert_array_equal(a.extras["x_internal"], b.extras["x_internal"])
+    assert a.counters == b.counters
+    assert set(a.trace) == set(b.trace)
+    for name in a.trace:
+        np.testing.assert_array_equal(a.trace[name], b.trace[name])
+
+
+@pytest.mark.parametrize("friction", [True, False])
+def test_interleaved_kernel_equals_the_scipy_path_with_warm_duals_and_trace(friction):
+    qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=10, friction=friction, bounds=friction),
+                          seed=11)
+    common = dict(iterations=90, scale_exponent=12, dual_warm_start=True)
+    first = _solve(qp, iterations=60, scale_exponent=12, backend="scipy")
+    warm = (first.x, first.y_eq, first.y_ineq)
+    trace = ("x", "w", "gamma")
+    a = _solve(qp, warm, trace, backend="scipy", **common)
+    b = _solve(qp, warm, trace, backend="compiled", **common)
+    assert b.extras["kernel_layout"] == "interleaved"
+    assert a.extras["kernel_layout"] == "stored"
+    _assert_same(a, b)
+
+
+def test_interleaved_and_stored_layouts_agree_under_sigma_delta_coding():
+    qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=9, friction=True, bounds=True), seed=2)
+    coding = SigmaDelta(threshold=4, halving_iterations=20)
+    a = _solve(qp, iterations=80, scale_exponent=12, sigma_delta=coding, kernel_layout="stored")
+    b = _solve(qp, iterations=80, scale_exponent=12, sigma_delta=coding)
+    assert (a.extras["kernel_layout"], b.extras["kernel_layout"]) == ("stored", "interleaved")
+    assert b.counters["sigma_delta"]["messages_saved"] > 0
+    _assert_same(a, b)
+
+
+def test_kernel_layout_is_validated_and_left_out_without_a_horizon():
+    with pytest.raises(SettingsError, match="kernel_layout"):
+        NeuroSettings(kernel_layout="diagonal")
+    qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=10), seed=0)
+    qp.metadata.pop("horizon")
+    assert _solve(qp, iterations=5).extras["kernel_layout"] == "stored"
