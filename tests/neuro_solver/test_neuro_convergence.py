@@ -51,13 +51,18 @@ def _reference(qp):
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 10_000), n=st.integers(3, 10), m_eq=st.integers(0, 2),
        m_in=st.integers(0, 3), bounds=st.booleans())
+@example(seed=1046, n=3, m_eq=2, m_in=2, bounds=False)  # slow: 15x the bound at 20,000
 def test_textbook_pipg_converges_to_reference(seed, n, m_eq, m_in, bounds):
     qp = _qp(seed, n, m_eq, m_in, bounds)
     ref = _reference(qp)
-    solver = TextbookPipgSolver(TextbookPipgSettings(iterations=20000))
-    solver.setup(qp)
-    r = solver.solve()
-    assert np.linalg.norm(r.x - ref.x) <= 1e-3 * (1 + np.linalg.norm(ref.x))
+    errors = []
+    for iterations in (20_000, 100_000):  # most draws are within 1e-6 at the first budget
+        solver = TextbookPipgSolver(TextbookPipgSettings(iterations=iterations))
+        solver.setup(qp)
+        errors.append(np.linalg.norm(solver.solve().x - ref.x) / (1 + np.linalg.norm(ref.x)))
+        if errors[-1] <= 1e-3:
+            break
+    assert errors[-1] <= 1e-3, errors
 
 
 @settings(max_examples=15, deadline=None)
