@@ -224,7 +224,7 @@ class _Engine:
                 self._acc_x[n:])
         middle = self._kernel_parameters(halvings, doublings)
         coding, sent = self._coding(x, gamma)
-        runs = self._kernel_runs((*pat.run_arrays(), run_w, run_wd))
+        runs = self._kernel_runs((*pat.run_arrays(), run_w, run_wd, pat.csr_rows))
         run_kernel = self._kernel_function()
         if on_iteration is None:
             run_kernel(0, iterations, *args, *middle, *tail, *coding, *runs)

@@ -23,7 +23,7 @@ iteration whose alpha mantissa underflowed) are accumulated in the same loop, in
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -105,12 +105,14 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                      beta_m, beta_shift, doublings, first_products,
                      count, fan_x, fan_g, axons_x, axons_g, tally, flags, sent_g,
                      acc_g, sigma_delta, threshold0, halving_iterations, x_sent, gamma_sent,
-                     run_row, run_col, run_len, run_off, run_w, run_wd):
+                     run_row, run_col, run_len, run_off, run_w, run_wd, csr_rows):
     """Iterations [j0, j1) of the integer engine, in place on x, w, gamma (int64).
 
     wx_*: CSR of W_x = [Q; A; G] less the entries on diagonal runs (run_*: see
     `interleaving.DiagonalRuns`; run_w and run_wd their W_x and W_dual weights), which add
-    A x and A' gamma along contiguous rows and columns. Weights are int32 or int64. The A' gamma
+    A x and A' gamma along contiguous rows and columns; csr_rows lists the constraint rows that
+    keep CSR entries (in the interleaved layout most keep none). Weights are int32 or int64.
+    The A' gamma
     product of the CSR entries, by `scatter_duals`: True, each
     constraint row scatters its gamma along the entries it gathered x from (wd_dat: W_dual's
     weights in the order of W_x's A and G entries; wd_ptr, wd_idx unused), skipped for a zero
@@ -162,12 +164,12 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                         s += wx_dat[jj] * x_sent[col]
                 acc[i] = s
         # t = 2j+1, constraint neurons: e = A x - K, omega, w, gamma
-        if not products:
-            for c in range(m):
-                acc_g[c] = bias[n + c]
-        else:
-            for c in range(m):
-                s = bias[n + c]
+        for c in range(m):
+            acc_g[c] = bias[n + c]
+        if products:
+            for t in range(csr_rows.shape[0]):
+                c = csr_rows[t]
+                s = acc_g[c]
                 p0 = wx_ptr[n + c]
                 p1 = wx_ptr[n + c + 1]
                 if p1 - p0 >= LONG_ROW:
@@ -209,7 +211,8 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                 sent_g[c] = 1 if gamma[c] != 0 else 0
         # t = 2j+2: gamma arrives on the variable accumulators along A'
         if scatter_duals:
-            for c in range(m):
+            for t in range(csr_rows.shape[0]):
+                c = csr_rows[t]
                 held = gamma_sent[c]
                 if held != 0:
                     for jj in range(wx_ptr[n + c], wx_ptr[n + c + 1]):
@@ -439,6 +442,7 @@ class KernelPattern:
         wd_ptr, wd_idx: CSR of W_dual (its rows: the variable neurons; entries by ascending
             column, the order scipy's csc_matvec adds them in); used when not scatter_duals.
         wx_positions: W_x.data[wx_positions] lists the CSR's weights; None: W_x.data itself.
+        csr_rows: the constraint rows holding CSR entries (uint32).
         wd_order: W_dual.data[wd_order] lists W_dual's weights in the order the kernel reads
             them (W_x's constraint entries when scattering, the CSR above when gathering); None
             when that is W_dual's own order, so no copy is made per solve.
@@ -464,6 +468,7 @@ class KernelPattern:
     axons_x: np.ndarray
     axons_g: np.ndarray
     wx_positions: np.ndarray | None = None
+    csr_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.uint32))
     order: NeuronOrder | None = None
     runs: DiagonalRuns | None = None
     run_dual: np.ndarray | None = None
@@ -497,7 +502,7 @@ class KernelPattern:
         return cls(wx_ptr=unsigned_indices(W_x.indptr), wx_idx=unsigned_indices(W_x.indices),
                    scatter_duals=scatter, wd_ptr=wd_ptr, wd_idx=wd_idx, wd_order=dual,
                    q_diagonal=q_diagonal, fan_x=fan_x, fan_g=fan_g, axons_x=axons_x,
-                   axons_g=axons_g)
+                   axons_g=axons_g, csr_rows=_rows_with_entries(W_x.indptr, n))
 
     @classmethod
     def _interleaved(cls, W_x: sp.csr_matrix, W_dual: sp.csc_matrix, fan_x: np.ndarray,
@@ -533,21 +538,20 @@ class KernelPattern:
                    q_diagonal=_q_is_diagonal(kept_ptr, idx[keep], n),
                    fan_x=fan_x[order.variables], fan_g=fan_g[order.rows],
                    axons_x=axons_x[order.variables], axons_g=axons_g[order.rows],
-                   wx_positions=kept_pos, order=order, runs=runs,
-                   run_dual=dual[run_pos - first])
+                   wx_positions=kept_pos, csr_rows=_rows_with_entries(kept_ptr, n),
+                   order=order, runs=runs, run_dual=dual[run_pos - first])
 
     def weights(self, W_x: sp.csr_matrix, W_dual: sp.csc_matrix
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The kernel's weights from the network's current values (they change per QP): the
         CSR's, the A' products', and the runs' W_x and W_dual weights, narrowed when they fit."""
-        wx = W_x.data if self.wx_positions is None else W_x.data[self.wx_positions]
+        wx = narrow_take(W_x.data, self.wx_positions)
         if self.runs is None:
-            empty = wx[:0]
-            run_w, run_wd = empty, empty
+            run_w = run_wd = wx[:0]
         else:
-            run_w, run_wd = W_x.data[self.runs.entries], W_dual.data[self.run_dual]
-        return (narrow_weights(wx), narrow_weights(self.dual_weights(W_dual)),
-                narrow_weights(run_w), narrow_weights(run_wd))
+            run_w = narrow_take(W_x.data, self.runs.entries)
+            run_wd = narrow_take(W_dual.data, self.run_dual)
+        return wx, narrow_take(W_dual.data, self.wd_order), run_w, run_wd
 
     def run_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(row, col, length, offset) of the runs; empty arrays in the stored order."""
@@ -560,6 +564,11 @@ class KernelPattern:
     def dual_weights(self, W_dual: sp.csc_matrix) -> np.ndarray:
         """W_dual's values in the order the kernel reads them (the values change per QP)."""
         return W_dual.data if self.wd_order is None else W_dual.data[self.wd_order]
+
+
+def _rows_with_entries(indptr: np.ndarray, n: int) -> np.ndarray:
+    """The constraint rows (rows n, n + 1, ... of a CSR pattern, numbered from 0) with entries."""
+    return np.flatnonzero(np.diff(np.asarray(indptr[n:], dtype=np.int64)) > 0).astype(np.uint32)
 
 
 def _q_is_diagonal(indptr: np.ndarray, indices: np.ndarray, n: int) -> bool:
@@ -609,6 +618,29 @@ def narrow_weights(weights: np.ndarray) -> np.ndarray:
     if int(weights.max()) > _INT32_MAX or int(weights.min()) < _INT32_MIN:
         return weights
     return weights.astype(np.int32)
+
+
+@_njit
+def _take_int32(values, positions, out):
+    """out[i] = values[positions[i]] while every value fits int32; False at the first that
+    does not."""
+    for i in range(positions.shape[0]):
+        v = values[positions[i]]
+        if v > _INT32_MAX or v < _INT32_MIN:
+            return False
+        out[i] = v
+    return True
+
+
+def narrow_take(values: np.ndarray, positions: np.ndarray | None) -> np.ndarray:
+    """values[positions] (values itself for None) as `narrow_weights` would give it, in one
+    compiled pass for int64 values (this runs at every solve)."""
+    if positions is None:
+        return narrow_weights(values)
+    if values.dtype != np.int64 or numba is None:
+        return narrow_weights(values[positions])
+    out = np.empty(positions.shape[0], dtype=np.int32)
+    return out if _take_int32(values, positions, out) else values[positions]
 
 
 def unsigned_indices(indices: np.ndarray) -> np.ndarray:

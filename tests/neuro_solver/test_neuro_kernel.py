@@ -210,6 +210,21 @@ def test_weights_are_narrowed_to_int32_only_when_every_one_fits():
     assert narrow_weights(floats) is floats
 
 
+def test_narrow_take_gathers_like_fancy_indexing_in_either_width():
+    from neuro_solver.kernel import narrow_take
+
+    values = np.array([7, -3, 2**31 - 1, 5, -(2**31)], dtype=np.int64)
+    positions = np.array([4, 0, 0, 2, 1], dtype=np.int64)
+    taken = narrow_take(values, positions)
+    assert taken.dtype == np.int32
+    np.testing.assert_array_equal(taken, values[positions])
+    values[3] = 2**31  # one entry too wide: int64, whether or not it is taken
+    for picks in (positions, np.array([3, 1])):
+        taken = narrow_take(values, picks)
+        assert taken.dtype == (np.int64 if 3 in picks else np.int32)
+        np.testing.assert_array_equal(taken, values[picks])
+
+
 def test_compiled_equals_scipy_with_weights_too_wide_for_int32():
     qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=2, friction=True, bounds=True), seed=2)
     solvers = {}
