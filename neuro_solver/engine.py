@@ -144,6 +144,7 @@ class _Engine:
         self._mask_x = np.zeros((0, net.n), dtype=bool)
         self._mask_g = np.zeros((0, net.m_eq + net.m_in), dtype=bool)
         self._sent_dual = np.zeros(m, dtype=np.int64)  # the compiled kernel's scratch
+        self._state32 = np.zeros(net.n + m, dtype=np.int32)  # and its int32 copies of x, gamma
         self.neuron_order: NeuronOrder | None = None  # the compiled kernel's (None: stored)
 
     def run(self, x0: np.ndarray, iterations: int, w0: np.ndarray | None = None,
@@ -224,7 +225,8 @@ class _Engine:
                 self._acc_x[n:])
         middle = self._kernel_parameters(halvings, doublings)
         coding, sent = self._coding(x, gamma)
-        runs = self._kernel_runs((*pat.run_arrays(), run_w, run_wd, pat.csr_rows))
+        runs = self._kernel_runs((*pat.run_arrays(), run_w, run_wd, pat.csr_rows,
+                                  self._state32[:n], self._state32[n:]))
         run_kernel = self._kernel_function()
         if on_iteration is None:
             run_kernel(0, iterations, *args, *middle, *tail, *coding, *runs)

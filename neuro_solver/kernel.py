@@ -56,6 +56,8 @@ def _njit(function):
 # measured 3-4x slower per iteration.)
 LONG_ROW = 16
 
+_INT32_MAX, _INT32_MIN = 2**31 - 1, -(2**31)
+
 
 @_njit
 def _count_out_of_range(x, w, gamma, lo_state, hi_state):
@@ -66,6 +68,19 @@ def _count_out_of_range(x, w, gamma, lo_state, hi_state):
         for v in values:
             bad += 1 if (v > hi_state or v < lo_state) else 0
     return bad
+
+
+@_njit
+def _add_runs(dst, dst_start, src, src_start, length, offset, weights):
+    """dst[dst_start[g] + k] += weights[offset[g] + k] * src[src_start[g] + k] along every
+    diagonal run g (unsigned starts: the loops vectorise). Called twice per iteration, so the
+    call costs nothing; the products are int64 (numba widens int32 * int32)."""
+    for g in range(dst_start.shape[0]):
+        d0 = dst_start[g]
+        s0 = src_start[g]
+        o0 = offset[g]
+        for k in range(length[g]):
+            dst[d0 + k] += weights[o0 + k] * src[s0 + k]
 
 
 @_njit
@@ -105,13 +120,16 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                      beta_m, beta_shift, doublings, first_products,
                      count, fan_x, fan_g, axons_x, axons_g, tally, flags, sent_g,
                      acc_g, sigma_delta, threshold0, halving_iterations, x_sent, gamma_sent,
-                     run_row, run_col, run_len, run_off, run_w, run_wd, csr_rows):
+                     run_row, run_col, run_len, run_off, run_w, run_wd, csr_rows, x32, g32):
     """Iterations [j0, j1) of the integer engine, in place on x, w, gamma (int64).
 
     wx_*: CSR of W_x = [Q; A; G] less the entries on diagonal runs (run_*: see
     `interleaving.DiagonalRuns`; run_w and run_wd their W_x and W_dual weights), which add
     A x and A' gamma along contiguous rows and columns; csr_rows lists the constraint rows that
     keep CSR entries (in the interleaved layout most keep none). Weights are int32 or int64.
+    x32 and g32 (int32, n and m) are scratch: with plain coding the runs read int32 copies of the
+    states while every state fits (a 32 x 32-bit product is one instruction where a 64-bit one is
+    three), and the int64 states themselves once one does not.
     The A' gamma
     product of the CSR entries, by `scatter_duals`: True, each
     constraint row scatters its gamma along the entries it gathered x from (wd_dat: W_dual's
@@ -135,6 +153,17 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
     hi_state = STATE_MAX
     lo_state = STATE_MIN
     offset = wx_ptr[n]
+    shadow = not sigma_delta and run_row.shape[0] > 0
+    x_narrow = False
+    if shadow:
+        x_hi = 0
+        x_lo = 0
+        for i in range(n):
+            v = x_sent[i]
+            x32[i] = v
+            x_hi = max(x_hi, v)
+            x_lo = min(x_lo, v)
+        x_narrow = x_hi <= _INT32_MAX and x_lo >= _INT32_MIN
     for j in range(j0, j1):
         products = j > 0 or first_products
         threshold = threshold0
@@ -182,12 +211,10 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                             break
                         s += wx_dat[jj] * x_sent[col]
                 acc_g[c] = s
-            for g in range(run_row.shape[0]):
-                r0 = run_row[g]
-                c0 = run_col[g]
-                o0 = run_off[g]
-                for k in range(run_len[g]):
-                    acc_g[r0 + k] += run_w[o0 + k] * x_sent[c0 + k]
+            if x_narrow:
+                _add_runs(acc_g, run_row, x32, run_col, run_len, run_off, run_w)
+            else:
+                _add_runs(acc_g, run_row, x_sent, run_col, run_len, run_off, run_w)
         b = beta_m << doublings[j]
         for c in range(m_eq):
             om = ((acc_g[c] >> row_shift) * b) >> beta_shift
@@ -199,6 +226,8 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
             wc = max(w[c] + om, 0)
             w[c] = wc
             gamma[c] = max(wc + om, 0)
+        g_hi = 0
+        g_lo = 0
         if sigma_delta:
             for c in range(m):
                 g = gamma[c]
@@ -208,7 +237,12 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                 sent_g[c] = sent
         else:
             for c in range(m):
-                sent_g[c] = 1 if gamma[c] != 0 else 0
+                g = gamma[c]
+                sent_g[c] = 1 if g != 0 else 0
+                g32[c] = g
+                g_hi = max(g_hi, g)
+                g_lo = min(g_lo, g)
+        g_narrow = shadow and g_hi <= _INT32_MAX and g_lo >= _INT32_MIN
         # t = 2j+2: gamma arrives on the variable accumulators along A'
         if scatter_duals:
             for t in range(csr_rows.shape[0]):
@@ -235,12 +269,10 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                             break
                         s += wd_dat[jj] * gamma_sent[col]
                 acc[i] = s
-        for g in range(run_row.shape[0]):
-            r0 = run_row[g]
-            c0 = run_col[g]
-            o0 = run_off[g]
-            for k in range(run_len[g]):
-                acc[c0 + k] += run_wd[o0 + k] * gamma_sent[r0 + k]
+        if g_narrow:
+            _add_runs(acc, run_col, g32, run_row, run_len, run_off, run_wd)
+        else:
+            _add_runs(acc, run_col, gamma_sent, run_row, run_len, run_off, run_wd)
         sent_eq = 0
         sent_in = 0
         ops = 0
@@ -255,12 +287,17 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
         if a == 0 and flags[1] < 0:
             flags[1] = j
         sent_x = 0
+        x_hi = 0
+        x_lo = 0
         if count and not sigma_delta:  # plain coding: update, count and range in one pass
             for i in range(n):
                 xi = x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift)
                 if has_bounds:
                     xi = max(min(xi, ub[i]), lb[i])
                 x[i] = xi
+                x32[i] = xi
+                x_hi = max(x_hi, xi)
+                x_lo = min(x_lo, xi)
                 sent = 1 if xi != 0 else 0
                 sent_x += sent
                 ops += fan_x[i] * sent
@@ -275,6 +312,12 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
             else:
                 for i in range(n):
                     x[i] = x[i] - (((acc[i] >> c_shift) * a) >> alpha_shift)
+            if shadow:
+                for i in range(n):
+                    xi = x[i]
+                    x32[i] = xi
+                    x_hi = max(x_hi, xi)
+                    x_lo = min(x_lo, xi)
             if sigma_delta:
                 for i in range(n):
                     xi = x[i]
@@ -286,6 +329,7 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                     packets += axons_x[i] * sent
                     top = max(top, xi)
                     bottom = min(bottom, xi)
+        x_narrow = shadow and x_hi <= _INT32_MAX and x_lo >= _INT32_MIN
         if count:
             tally[0, j] = sent_x
             tally[1, j] = sent_eq
@@ -603,9 +647,6 @@ def dual_order(W_x: sp.csr_matrix, W_dual: sp.csc_matrix) -> np.ndarray | None:
     positions = np.empty(rows_idx.size, dtype=np.int64)
     positions[order_x] = order_d
     return positions
-
-
-_INT32_MAX, _INT32_MIN = 2**31 - 1, -(2**31)
 
 
 def narrow_weights(weights: np.ndarray) -> np.ndarray:

@@ -138,3 +138,20 @@ def test_kernel_layout_is_validated_and_left_out_without_a_horizon():
     qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=10), seed=0)
     qp.metadata.pop("horizon")
     assert _solve(qp, iterations=5).extras["kernel_layout"] == "stored"
+
+
+def test_interleaved_kernel_leaves_its_int32_state_copies_when_states_outgrow_them():
+    qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=10, friction=True, bounds=False), seed=4)
+    results = []
+    for backend in ("scipy", "compiled"):
+        solver = NeuroSolver(NeuroSettings(backend=backend, iterations=6, scale_exponent=12))
+        solver.setup(qp)
+        solver.network.W_x.data <<= 16  # states past 2**31 within a few iterations
+        solver.network.W_dual.data <<= 16
+        results.append(solver.solve(trace=("x", "gamma")))
+    a, b = results
+    assert b.extras["kernel_layout"] == "interleaved"
+    first_wide = [int(np.argmax(np.abs(a.trace[k]).max(axis=1) > 2**31)) for k in ("x", "gamma")]
+    assert np.abs(a.trace["x"][-1]).max() > 2**31 and np.abs(a.trace["gamma"][-1]).max() > 2**31
+    assert max(first_wide) < 5  # iterations ran on both sides of the switch
+    _assert_same(a, b)
