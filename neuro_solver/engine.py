@@ -18,8 +18,10 @@ that loop:
 * "scipy", the reference implementation: per iteration two sparse mat-vecs on the fused
   matrices (the same synaptic operations as Q x, A x and A' gamma) plus a few in-place vector
   operations, one named function per update line; nothing is allocated inside the loop.
-* "compiled": `neuro_solver.kernel`, the same arithmetic in one compiled loop over the same CSR
-  arrays (A' gamma as a scatter along W_x's rows or a gather along W_dual's), counters included.
+* "compiled": `neuro_solver.kernel`, the same arithmetic in one compiled loop, counters
+  included: over the same CSR arrays in the QP's stored neuron order (A' gamma as a scatter along
+  W_x's rows or a gather along W_dual's), or, given a `NeuronOrder` (`neuro_solver.interleaving`),
+  with the states permuted into that order and back, the stage-repeated synapses on diagonal runs.
   Bit-identical to "scipy" in both precisions (tests/neuro_solver/test_neuro_kernel.py);
   "auto" picks it when numba imports.
 """

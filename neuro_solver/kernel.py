@@ -14,6 +14,10 @@ sections 2 and 4) with no Python in between:
                        acc_j += W_dual[j, c] gamma_c along the same entries (the A' product)
     variables:         x_i -= alpha (floor (acc_i)); clip; count the message
 
+In a stage-interleaved neuron order (`neuro_solver.interleaving`) most constraint synapses lie on
+diagonal runs, whose A x and A' gamma terms are added by contiguous loops (`_add_runs`) after the
+CSR rows' sums.
+
 The float twin adds in the same order as scipy's csr_matvec (row, ascending column) and
 csc_matvec (column by column), so it is bit-identical too, not only the integer path.
 
