@@ -155,3 +155,13 @@ def test_interleaved_kernel_leaves_its_int32_state_copies_when_states_outgrow_th
     assert np.abs(a.trace["x"][-1]).max() > 2**31 and np.abs(a.trace["gamma"][-1]).max() > 2**31
     assert max(first_wide) < 5  # iterations ran on both sides of the switch
     _assert_same(a, b)
+
+
+def test_interleaved_kernel_equals_the_scipy_path_with_the_warm_start_quirk_corrected():
+    qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=10, friction=True, bounds=True), seed=6)
+    first = _solve(qp, iterations=40, scale_exponent=12, backend="scipy")
+    common = dict(iterations=30, scale_exponent=12, correct_warm_start_quirk=True)
+    a = _solve(qp, (first.x,), backend="scipy", **common)
+    b = _solve(qp, (first.x,), backend="compiled", **common)
+    assert b.extras["kernel_layout"] == "interleaved"
+    _assert_same(a, b)
