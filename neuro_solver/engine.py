@@ -88,7 +88,7 @@ def accumulate_matvec(matrix: sp.csr_matrix | sp.csc_matrix, x: np.ndarray,
     kernel(n_row, n_col, matrix.indptr, matrix.indices, matrix.data, x, out)
 
 
-def _stored_order(order: NeuronOrder | None, x: np.ndarray, w: np.ndarray,
+def _to_stored_order(order: NeuronOrder | None, x: np.ndarray, w: np.ndarray,
                   gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """States in the kernel's neuron order, back in the stored order (new arrays)."""
     if order is None:
@@ -235,7 +235,7 @@ class _Engine:
         else:
             for j in range(iterations):
                 run_kernel(j, j + 1, *args, *middle, *tail, *coding, *runs)
-                on_iteration(j, *_stored_order(order, x, w, gamma))
+                on_iteration(j, *_to_stored_order(order, x, w, gamma))
         (counters.messages_variable, counters.messages_eq, counters.messages_ineq,
          counters.synops, counters.packets) = tally
         counters.out_of_range_values = int(flags[0])
@@ -248,7 +248,7 @@ class _Engine:
             counters.sigma_delta = {"plain_messages": plain,
                                     "messages_saved": plain - counters.total_messages,
                                     "max_abs_error": error}
-        x, w, gamma = _stored_order(order, x, w, gamma)
+        x, w, gamma = _to_stored_order(order, x, w, gamma)
         return EngineRun(x=x, w=w, gamma=gamma, counters=counters, iterations=iterations)
 
     def _coding(self, x: np.ndarray,
@@ -332,6 +332,11 @@ class FixedPointEngine(_Engine):
         super().__init__(network, alpha_schedule, beta_schedule, count_events,
                          correct_warm_start_quirk, backend)
         self.neuron_order = neuron_order
+        if neuron_order is not None:
+            try:
+                neuron_order.check(network.n, network.m_eq, network.m_eq + network.m_in)
+            except ValueError as exc:
+                raise SettingsError(str(exc)) from None
         if sigma_delta is not None and self.backend != "compiled":
             raise SettingsError("sigma_delta coding runs on the compiled backend only "
                                 f"(this engine runs {self.backend!r})")

@@ -20,7 +20,10 @@ import scipy.sparse as sp
 
 # Diagonal runs shorter than this stay in the kernel's CSR rows: a run's loop set-up costs about
 # what gathering a few entries does.
-MIN_RUN = 8
+MIN_RUN_ENTRIES = 8
+# Variable stage sizes tried per QP, largest first (the leading block, the initial state, is
+# small): each try permutes the pattern once, so an unlikely horizon cannot stall a setup.
+MAX_STAGE_SIZE_TRIES = 16
 
 
 @dataclass(frozen=True)
@@ -36,10 +39,19 @@ class NeuronOrder:
         object.__setattr__(self, "accumulators",
                            np.concatenate([self.variables, self.variables.size + self.rows]))
 
+    def check(self, n: int, m_eq: int, m: int) -> None:
+        """Raises ValueError unless this orders n variables and m rows, equality rows first (the
+        kernel tells the two populations apart by position)."""
+        for name, order, size in (("variables", self.variables, n), ("rows", self.rows, m)):
+            if order.shape != (size,) or not np.array_equal(np.sort(order), np.arange(size)):
+                raise ValueError(f"neuron order: {name} is not a permutation of {size} indices")
+        if m_eq and int(self.rows[:m_eq].max()) >= m_eq:
+            raise ValueError("neuron order: the first m_eq rows must be the equality rows")
+
 
 @dataclass(frozen=True)
 class DiagonalRuns:
-    """Runs of at least `MIN_RUN` entries (r0 + k, c0 + k) in a CSR pattern.
+    """Runs of at least `MIN_RUN_ENTRIES` entries (r0 + k, c0 + k) in a CSR pattern.
 
     Attributes:
         row, col, length, offset: per run, its first entry's row and column, its length, and
@@ -58,10 +70,11 @@ class DiagonalRuns:
 
     @property
     def coverage(self) -> float:
+        """The share of the pattern's entries on runs."""
         return float(self.in_run.mean()) if self.in_run.size else 0.0
 
 
-def diagonal_runs(indptr: np.ndarray, indices: np.ndarray, min_length: int = MIN_RUN
+def diagonal_runs(indptr: np.ndarray, indices: np.ndarray, min_length: int = MIN_RUN_ENTRIES
                   ) -> DiagonalRuns:
     """The diagonal runs of a CSR pattern (entries sorted by column within each row)."""
     rows = np.repeat(np.arange(indptr.size - 1, dtype=np.int64), np.diff(indptr))
@@ -91,30 +104,38 @@ def position_major(start: int, size: int, stages: int) -> np.ndarray:
     return start + (np.arange(stages)[None, :] * size + np.arange(size)[:, None]).ravel()
 
 
-def _row_order(m_eq: int, m_in: int, horizon: int,
-               blocks: tuple[tuple[tuple[str, int, int], ...], ...]) -> np.ndarray | None:
-    """Every declared row block of a multiple of `horizon` rows numbered position-major, other
-    rows as stored; None when the blocks do not tile the rows or none of them interleaves."""
-    order = []
-    interleaved = False
+def _staged_blocks(m_eq: int, m_in: int, horizon: int,
+                   blocks: tuple[tuple[tuple[str, int, int], ...], ...]
+                   ) -> list[tuple[int, int, bool]] | None:
+    """The rows as (first, one past the last, staged) spans in stored order, equality rows
+    first: a declared block of a multiple of `horizon` rows (more than one per stage) may be
+    staged, everything else stays as stored. None when declared blocks overlap or leave their
+    matrix; rows no block declares form spans of their own."""
+    spans = []
     for (base, m), declared in zip(((0, m_eq), (m_eq, m_in)), blocks):
         at = 0
         for _, first, last in sorted(declared, key=lambda b: b[1]):
             if first < at or last > m or last < first:
                 return None
-            order.append(np.arange(base + at, base + first))
+            if first > at:
+                spans.append((base + at, base + first, False))
             size = last - first
-            if size > horizon and size % horizon == 0:
-                order.append(position_major(base + first, size // horizon, horizon))
-                interleaved = True
-            else:
-                order.append(np.arange(base + first, base + last))
+            spans.append((base + first, base + last, size > horizon and size % horizon == 0))
             at = last
-        order.append(np.arange(base + at, base + m))
-    return np.concatenate(order).astype(np.int64) if interleaved else None
+        if at < m:
+            spans.append((base + at, base + m, False))
+    return spans
+
+
+def _rows_of(spans: list[tuple[int, int, bool]], staged: list[bool], horizon: int) -> np.ndarray:
+    """The row order: each span position-major where `staged`, as stored elsewhere."""
+    parts = [position_major(first, (last - first) // horizon, horizon) if use
+             else np.arange(first, last) for (first, last, _), use in zip(spans, staged)]
+    return np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, dtype=np.int64)
 
 
 def _coverage(W_x: sp.csr_matrix, n: int, order: NeuronOrder) -> float:
+    """The share of the constraint synapses on diagonal runs in `order`."""
     rows = W_x[n + order.rows][:, order.variables]
     rows.sort_indices()
     return diagonal_runs(rows.indptr, rows.indices).coverage
@@ -123,26 +144,36 @@ def _coverage(W_x: sp.csr_matrix, n: int, order: NeuronOrder) -> float:
 def stage_interleaved_order(W_x: sp.csr_matrix, n: int, m_eq: int, m_in: int, horizon: int,
                             eq_blocks: tuple[tuple[str, int, int], ...],
                             ineq_blocks: tuple[tuple[str, int, int], ...]) -> NeuronOrder | None:
-    """The position-major order of a horizon-`horizon` QP, or None when it puts no more synapses
-    on diagonal runs than the stored order does.
+    """The position-major order of a horizon-`horizon` QP, chosen by the share of synapses it
+    puts on diagonal runs.
 
-    The constraint rows come from the QP's declared row blocks; the variables are taken to be a
-    leading block (the initial state, possibly empty) and `horizon` stages of S variables, S
-    chosen among the sizes that fit by the share of synapses it puts on runs.
+    The variables are taken to be a leading block (the initial state, at most one stage) and
+    `horizon` stages of S variables, S tried from the largest size that fits down; the declared
+    row blocks whose length is a multiple of the horizon are numbered position-major, each kept
+    only where that puts more synapses on runs (a block such as the initial state's may have a
+    fitting length without repeating per stage).
 
     Args:
         W_x: the fused [Q; A; G] pattern (CSR, n columns).
+        n, m_eq, m_in: variables, equality and inequality rows.
+        horizon: the QP's declared number of stages.
         eq_blocks, ineq_blocks: (name, first row, one past the last row) within A and G.
+    Returns:
+        The order, or None when no candidate puts more synapses on runs than the stored order
+        (or the blocks overlap or leave their matrix).
     """
     if horizon < 2 or n < horizon:
         return None
-    rows = _row_order(m_eq, m_in, horizon, (eq_blocks, ineq_blocks))
-    if rows is None:
+    spans = _staged_blocks(m_eq, m_in, horizon, (eq_blocks, ineq_blocks))
+    if spans is None or not any(staged for _, _, staged in spans):
         return None
     W_x = sp.csr_matrix(W_x)
     stored = NeuronOrder(np.arange(n, dtype=np.int64), np.arange(m_eq + m_in, dtype=np.int64))
     best, best_coverage = None, _coverage(W_x, n, stored)
-    for size in range(-(-n // (horizon + 1)), n // horizon + 1):
+    staged = [use for _, _, use in spans]
+    rows = _rows_of(spans, staged, horizon)
+    sizes = range(n // horizon, -(-n // (horizon + 1)) - 1, -1)
+    for size in list(sizes)[:MAX_STAGE_SIZE_TRIES]:
         lead = n - horizon * size
         if size < 1 or lead < 0:
             continue
@@ -151,4 +182,14 @@ def stage_interleaved_order(W_x: sp.csr_matrix, n: int, m_eq: int, m_in: int, ho
         coverage = _coverage(W_x, n, candidate)
         if coverage > best_coverage:
             best, best_coverage = candidate, coverage
+    if best is None:
+        return None
+    for k, use in enumerate(staged):  # keep a block staged only where that helps
+        if not use:
+            continue
+        trial = staged[:k] + [False] + staged[k + 1:]
+        candidate = NeuronOrder(best.variables, _rows_of(spans, trial, horizon))
+        coverage = _coverage(W_x, n, candidate)
+        if coverage > best_coverage:
+            best, best_coverage, staged = candidate, coverage, trial
     return best

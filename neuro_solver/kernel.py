@@ -133,13 +133,12 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
     keep CSR entries (in the interleaved layout most keep none). Weights are int32 or int64.
     x32 and g32 (int32, n and m) are scratch: with plain coding the runs read int32 copies of the
     states while every state fits (a 32 x 32-bit product is one instruction where a 64-bit one is
-    three), and the int64 states themselves once one does not.
-    The A' gamma
-    product of the CSR entries, by `scatter_duals`: True, each
-    constraint row scatters its gamma along the entries it gathered x from (wd_dat: W_dual's
-    weights in the order of W_x's A and G entries; wd_ptr, wd_idx unused), skipped for a zero
-    gamma; False, each variable neuron gathers along its row of W_dual (wd_*: that CSR). Integer
-    sums are exact in any order, so both give what scipy's csc_matvec gives.
+    three), and the int64 states themselves once one does not. The A' gamma product of the CSR
+    entries, by `scatter_duals`: True, each constraint row scatters its gamma along the entries
+    it gathered x from (wd_dat: W_dual's weights in the order of W_x's A and G entries; wd_ptr,
+    wd_idx unused), skipped for a zero gamma; False, each variable neuron gathers along its row
+    of W_dual (wd_*: that CSR). Integer sums are exact in any order, so both give what scipy's
+    csc_matvec gives.
 
     tally[:, j] holds iteration j's messages (variable, equality, inequality neurons), synaptic
     operations and routed packets (one per connection process a message enters). flags[0]
@@ -556,6 +555,9 @@ class KernelPattern:
     def _interleaved(cls, W_x: sp.csr_matrix, W_dual: sp.csc_matrix, fan_x: np.ndarray,
                      fan_g: np.ndarray, axons_x: np.ndarray, axons_g: np.ndarray,
                      order: NeuronOrder) -> KernelPattern:
+        """W_x's pattern permuted into `order` (each entry remembered by its position in
+        W_x.data), split into the constraint rows' diagonal runs and the CSR entries left; the
+        dual weights located through `dual_order`; the fan-outs permuted."""
         n = W_x.shape[1]
         first = int(W_x.indptr[n])
         dual = dual_order(W_x, W_dual)
@@ -593,13 +595,16 @@ class KernelPattern:
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The kernel's weights from the network's current values (they change per QP): the
         CSR's, the A' products', and the runs' W_x and W_dual weights, narrowed when they fit."""
-        wx = narrow_take(W_x.data, self.wx_positions)
+        picks = ((W_x.data, self.wx_positions), (W_dual.data, self.wd_order),
+                 (W_x.data, None if self.runs is None else self.runs.entries),
+                 (W_dual.data, self.run_dual))
+        taken = [narrow_take(values, positions) for values, positions in picks]
+        if len({w.dtype for w in taken}) > 1:  # one width for all four: one compiled kernel each
+            taken = [w.astype(np.int64) for w in taken]
+        wx, wd, run_w, run_wd = taken
         if self.runs is None:
             run_w = run_wd = wx[:0]
-        else:
-            run_w = narrow_take(W_x.data, self.runs.entries)
-            run_wd = narrow_take(W_dual.data, self.run_dual)
-        return wx, narrow_take(W_dual.data, self.wd_order), run_w, run_wd
+        return wx, wd, run_w, run_wd
 
     def run_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(row, col, length, offset) of the runs; empty arrays in the stored order."""
@@ -620,6 +625,7 @@ def _rows_with_entries(indptr: np.ndarray, n: int) -> np.ndarray:
 
 
 def _q_is_diagonal(indptr: np.ndarray, indices: np.ndarray, n: int) -> bool:
+    """Every one of the first n rows holds exactly its diagonal entry."""
     return bool(np.array_equal(indptr[: n + 1], np.arange(n + 1))
                 and np.array_equal(indices[:n], np.arange(n)))
 

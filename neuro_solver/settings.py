@@ -21,7 +21,7 @@ TEXTBOOK_SCHEDULES: tuple[str, ...] = ("constant", "theory")
 WEIGHT_ROUNDINGS: tuple[str, ...] = ("floor", "nearest")  # mirrored in quantisation
 PRECONDITIONERS: tuple[str, ...] = ("lava", "kkt")  # mirrored in preconditioning
 ENGINE_BACKENDS: tuple[str, ...] = ("auto", "compiled", "scipy")  # mirrored in engine
-KERNEL_LAYOUTS: tuple[str, ...] = ("interleaved", "stored")
+KERNEL_LAYOUTS: tuple[str, ...] = ("interleaved", "stored")  # see neuro_solver.interleaving
 WEIGHT_EXPONENT_MODES: tuple[str, ...] = ("matrix", "block", "row")  # mirrored in quantisation
 MAX_WEIGHT_SYNAPSES = 3  # mirrored in quantisation
 

@@ -10,7 +10,7 @@ from experiments.benchmarks.synthetic_qp import SyntheticMpcSpec, synthetic_mpc_
 from neuro_solver.adapter import NeuroSolver
 from neuro_solver.exceptions import SettingsError
 from neuro_solver.interleaving import (
-    MIN_RUN,
+    MIN_RUN_ENTRIES,
     diagonal_runs,
     position_major,
     stage_interleaved_order,
@@ -70,6 +70,8 @@ def test_interleaved_order_puts_stage_repeated_synapses_on_runs():
     assert sorted(order.variables) == list(range(net.n))
     assert sorted(order.rows) == list(range(net.m_eq + net.m_in))
     assert set(order.rows[:net.m_eq]) == set(range(net.m_eq))  # equality rows stay first
+    # the initial state's 24 rows fit 12 stages of 2 but do not repeat per stage: left as stored
+    np.testing.assert_array_equal(order.rows[:24], np.arange(24))
     # 24 initial states, then 12 stages of 48 variables, numbered position-major
     np.testing.assert_array_equal(order.variables[:24], np.arange(24))
     np.testing.assert_array_equal(order.variables[24:24 + 12], 24 + 48 * np.arange(12))
@@ -77,7 +79,7 @@ def test_interleaved_order_puts_stage_repeated_synapses_on_runs():
     def coverage(variables, rows):
         A = sp.csr_matrix(net.W_x)[net.n + rows][:, variables]
         A.sort_indices()
-        return diagonal_runs(A.indptr, A.indices, MIN_RUN).coverage
+        return diagonal_runs(A.indptr, A.indices, MIN_RUN_ENTRIES).coverage
 
     stored = coverage(np.arange(net.n), np.arange(net.m_eq + net.m_in))
     assert coverage(order.variables, order.rows) > max(0.9, stored + 0.3)
@@ -165,3 +167,22 @@ def test_interleaved_kernel_equals_the_scipy_path_with_the_warm_start_quirk_corr
     b = _solve(qp, (first.x,), backend="compiled", **common)
     assert b.extras["kernel_layout"] == "interleaved"
     _assert_same(a, b)
+
+
+def test_an_order_that_is_not_a_permutation_or_mixes_the_row_kinds_is_refused():
+    from neuro_solver.engine import FixedPointEngine
+    from neuro_solver.interleaving import NeuronOrder
+
+    qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=10, friction=True, bounds=True), seed=1)
+    solver = NeuroSolver(NeuroSettings(iterations=1))
+    solver.setup(qp)
+    net, eng = solver.network, solver.engine
+    n, m = net.n, net.m_eq + net.m_in
+    swapped = np.arange(m)
+    swapped[[0, m - 1]] = swapped[[m - 1, 0]]  # an inequality row among the equality rows
+    repeated = np.arange(n)
+    repeated[1] = 0
+    for order in (NeuronOrder(np.arange(n), swapped), NeuronOrder(repeated, np.arange(m))):
+        with pytest.raises(SettingsError, match="neuron order"):
+            FixedPointEngine(net, eng.alpha, eng.beta, eng.alpha_schedule, eng.beta_schedule,
+                             backend="compiled", neuron_order=order)

@@ -225,8 +225,9 @@ def test_narrow_take_gathers_like_fancy_indexing_in_either_width():
         np.testing.assert_array_equal(taken, values[picks])
 
 
-def test_compiled_equals_scipy_with_weights_too_wide_for_int32():
-    qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=2, friction=True, bounds=True), seed=2)
+@pytest.mark.parametrize("horizon, layout", [(2, "stored"), (10, "interleaved")])
+def test_compiled_equals_scipy_with_weights_too_wide_for_int32(horizon, layout):
+    qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=horizon, friction=True, bounds=True), seed=2)
     solvers = {}
     for backend in ("scipy", "compiled"):
         solvers[backend] = NeuroSolver(NeuroSettings(backend=backend, iterations=4,
@@ -237,5 +238,6 @@ def test_compiled_equals_scipy_with_weights_too_wide_for_int32():
         net.W_dual.data <<= 24
         assert np.abs(net.W_x.data).max() > 2**31
     a, b = (solvers[k].solve() for k in ("scipy", "compiled"))
+    assert b.extras["kernel_layout"] == layout
     assert np.abs(a.extras["x_internal"]).max() > 2**24  # the wide weights reached the states
     _assert_identical(a, b)
