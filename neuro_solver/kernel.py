@@ -305,8 +305,8 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                 sent_x += sent
                 ops += fan_x[i] * sent
                 packets += axons_x[i] * sent
-                top = max(top, xi)
-                bottom = min(bottom, xi)
+            top = max(top, x_hi)  # x's extremes join the duals' (0 is in range either way)
+            bottom = min(bottom, x_lo)
         else:
             if has_bounds:
                 for i in range(n):
