@@ -54,6 +54,11 @@ try:  # scipy's compiled products on bare CSR arrays: no matrix object (and its 
 except ImportError:  # pragma: no cover - private module; the public operators then
     _sparsetools = None
 
+try:  # the KKT Ruiz passes compiled (every closed-loop update runs them); NumPy without numba
+    import numba
+except ImportError:  # pragma: no cover - numba is a dependency
+    numba = None
+
 
 @dataclass(frozen=True)
 class CsrPattern:
@@ -201,9 +206,21 @@ def kkt_ruiz_factors(Q_pattern: CsrPattern, Q: np.ndarray, A_pattern: CsrPattern
     """
     n = Q_pattern.shape[0]
     m = A_pattern.shape[0]
+    absQ, absA = np.abs(Q), np.abs(A)
+    if _kkt_ruiz_passes is not None:
+        return _kkt_ruiz_passes(Q_pattern.rows, Q_pattern.indices, absQ, A_pattern.rows,
+                                A_pattern.indices, absA, n, m, iterations)
+    return kkt_ruiz_factors_numpy(Q_pattern, absQ, A_pattern, absA, iterations)
+
+
+def kkt_ruiz_factors_numpy(Q_pattern: CsrPattern, absQ: np.ndarray, A_pattern: CsrPattern,
+                           absA: np.ndarray, iterations: int) -> np.ndarray:
+    """`kkt_ruiz_factors` in NumPy (without numba, and the reference its compiled passes are
+    tested against), from the entries' magnitudes."""
+    n = Q_pattern.shape[0]
+    m = A_pattern.shape[0]
     D = np.ones(n)
     E = np.ones(m)
-    absQ, absA = np.abs(Q), np.abs(A)
     for _ in range(iterations):
         q_s = absQ * D[Q_pattern.rows] * D[Q_pattern.indices]
         a_s = absA * E[A_pattern.rows] * D[A_pattern.indices]
@@ -217,6 +234,41 @@ def kkt_ruiz_factors(Q_pattern: CsrPattern, Q: np.ndarray, A_pattern: CsrPattern
         D /= np.sqrt(col)
         E /= np.sqrt(row)
     return D
+
+
+def _kkt_ruiz_passes_py(q_rows, q_cols, abs_q, a_rows, a_cols, abs_a, n, m, iterations):
+    """`kkt_ruiz_factors`'s passes as one loop over the entries per pass, with NumPy's order of
+    operations ((|v| D_i) D_j, then the column and row maxima, a NaN kept as np.maximum keeps
+    it), so both give the same factors bit for bit."""
+    D = np.ones(n)
+    E = np.ones(m)
+    col = np.zeros(n)
+    row = np.zeros(m)
+    for _ in range(iterations):
+        col[:] = 0.0
+        row[:] = 0.0
+        for k in range(q_rows.shape[0]):
+            j = q_cols[k]
+            v = abs_q[k] * D[q_rows[k]] * D[j]
+            if v > col[j] or v != v:
+                col[j] = v if col[j] == col[j] else col[j]
+        for k in range(a_rows.shape[0]):
+            i = a_rows[k]
+            j = a_cols[k]
+            v = abs_a[k] * E[i] * D[j]
+            if v > col[j] or v != v:
+                col[j] = v if col[j] == col[j] else col[j]
+            if v > row[i] or v != v:
+                row[i] = v if row[i] == row[i] else row[i]
+        for j in range(n):
+            D[j] /= np.sqrt(col[j] if col[j] > 0 else 1.0) if col[j] == col[j] else np.nan
+        for i in range(m):
+            E[i] /= np.sqrt(row[i] if row[i] > 0 else 1.0) if row[i] == row[i] else np.nan
+    return D
+
+
+_kkt_ruiz_passes = (None if numba is None else
+                    numba.njit(cache=True, nogil=True)(_kkt_ruiz_passes_py))
 
 
 def row_normaliser(pattern: CsrPattern, data: np.ndarray, name: str) -> np.ndarray:
