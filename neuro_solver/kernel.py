@@ -27,7 +27,7 @@ iteration whose alpha mantissa underflowed) are accumulated in the same loop, in
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -238,13 +238,16 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                 sent = 1 if abs(g - gamma_sent[c]) > threshold else 0
                 gamma_sent[c] = g if sent else gamma_sent[c]
                 sent_g[c] = sent
-        else:
+        elif shadow:
             for c in range(m):
                 g = gamma[c]
                 sent_g[c] = 1 if g != 0 else 0
                 g32[c] = g
                 g_hi = max(g_hi, g)
                 g_lo = min(g_lo, g)
+        else:
+            for c in range(m):
+                sent_g[c] = 1 if gamma[c] != 0 else 0
         g_narrow = shadow and g_hi <= _INT32_MAX and g_lo >= _INT32_MIN
         # t = 2j+2: gamma arrives on the variable accumulators along A'
         if scatter_duals:
@@ -298,7 +301,8 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                 if has_bounds:
                     xi = max(min(xi, ub[i]), lb[i])
                 x[i] = xi
-                x32[i] = xi
+                if shadow:
+                    x32[i] = xi
                 x_hi = max(x_hi, xi)
                 x_lo = min(x_lo, xi)
                 sent = 1 if xi != 0 else 0
@@ -579,8 +583,7 @@ class KernelPattern:
                                                               minlength=ptr.size - 1))])
         kept_pos = pos[keep]
         run_pos = pos[head:][runs.entries]
-        runs = DiagonalRuns(row=runs.row, col=runs.col, length=runs.length, offset=runs.offset,
-                            entries=run_pos, in_run=runs.in_run)
+        runs = replace(runs, entries=run_pos)
         return cls(wx_ptr=unsigned_indices(kept_ptr), wx_idx=unsigned_indices(idx[keep]),
                    scatter_duals=True, wd_ptr=np.zeros(1, dtype=np.uint32),
                    wd_idx=np.zeros(1, dtype=np.uint32),
@@ -595,15 +598,15 @@ class KernelPattern:
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The kernel's weights from the network's current values (they change per QP): the
         CSR's, the A' products', and the runs' W_x and W_dual weights, narrowed when they fit."""
-        picks = ((W_x.data, self.wx_positions), (W_dual.data, self.wd_order),
-                 (W_x.data, None if self.runs is None else self.runs.entries),
-                 (W_dual.data, self.run_dual))
+        picks = [(W_x.data, self.wx_positions), (W_dual.data, self.wd_order)]
+        if self.runs is not None:
+            picks += [(W_x.data, self.runs.entries), (W_dual.data, self.run_dual)]
         taken = [narrow_take(values, positions) for values, positions in picks]
-        if len({w.dtype for w in taken}) > 1:  # one width for all four: one compiled kernel each
+        if len({w.dtype for w in taken}) > 1:  # one width for all: one compiled kernel each
             taken = [w.astype(np.int64) for w in taken]
-        wx, wd, run_w, run_wd = taken
         if self.runs is None:
-            run_w = run_wd = wx[:0]
+            taken += [taken[0][:0], taken[0][:0]]
+        wx, wd, run_w, run_wd = taken
         return wx, wd, run_w, run_wd
 
     def run_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
