@@ -55,9 +55,10 @@ def _njit(function):
 # the closed loop's 33-47-entry dynamics rows); shorter rows by a scalar loop with a bounds
 # guard on the source index (`col >= size` ends the row; never true for a pattern built by
 # `KernelPattern.of`), which keeps LLVM from vectorising them: on 1-10-entry rows its gathers
-# measured slower than scalar code. (The loops are written out at each use: numba passes the
-# array structs to a jitted helper, even one marked for inlining, with reference counting that
-# measured 3-4x slower per iteration.)
+# measured slower than scalar code. (A row's loop is written out where it is used: numba passes
+# the array structs to a jitted helper, even one marked for inlining, with reference counting
+# that measured 3-4x slower when called per row; helpers called once per iteration over a whole
+# matrix, `_add_runs` and `_gather_duals`, cost about 1 %.)
 LONG_ROW = 16
 
 _INT32_MAX, _INT32_MIN = 2**31 - 1, -(2**31)
@@ -88,6 +89,27 @@ def _add_runs(dst, dst_start, src, src_start, length, offset, weights):
 
 
 @_njit
+def _gather_duals(acc, n, m, wd_ptr, wd_idx, wd_dat, gamma):
+    """acc_i += sum_c W_dual[i, c] gamma_c along each variable's row of W_dual, in its stored
+    (ascending column) order: the A' gamma product of both kernels when they gather. Called
+    once per iteration, so the call costs nothing measurable."""
+    for i in range(n):
+        s = acc[i]
+        p0 = wd_ptr[i]
+        p1 = wd_ptr[i + 1]
+        if p1 - p0 >= LONG_ROW:
+            for jj in range(p0, p1):
+                s += wd_dat[jj] * gamma[wd_idx[jj]]
+        else:
+            for jj in range(p0, p1):
+                col = wd_idx[jj]
+                if col >= m:
+                    break
+                s += wd_dat[jj] * gamma[col]
+        acc[i] = s
+
+
+@_njit
 def _tally_duals(m_eq, m, sent_g, w, gamma, fan_g, axons_g, top, bottom):
     """One iteration's constraint-neuron counters from its sent flags, and the running state
     extremes: a separate, branch-free pass (it vectorises; inside the row loop these sums cost
@@ -107,10 +129,11 @@ def _tally_duals(m_eq, m, sent_g, w, gamma, fan_g, axons_g, top, bottom):
     return sent_eq, sent_in, ops, packets, top, bottom
 
 
-# The loops are written out in full: numba compiles a call to another jitted function with array
-# arguments as a real call (the struct of every array is passed), which measured 5-10x slower
-# per row than the inline loop here. Data-dependent branches are replaced by selects and 0/1
-# sums where the outcome changes from row to row (which duals are zero, which bounds bind).
+# The per-row loops are written out in full: numba compiles a call to another jitted function
+# with array arguments as a real call (the struct of every array is passed), which measured
+# 5-10x slower per row than the inline loop here; whole-matrix passes are shared helpers.
+# Data-dependent branches are replaced by selects and 0/1 sums where the outcome changes from row
+# to row (which duals are zero, which bounds bind).
 #
 # Per iteration (docs/chip-energy-precision.md, "The kernel since 2026-12-16"): the constraint
 # rows' A x sums; the constraint neurons' updates as branch-free passes over contiguous arrays
@@ -261,20 +284,7 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                             break
                         acc[col] += wd_dat[jj - offset] * held
         else:
-            for i in range(n):
-                s = acc[i]
-                p0 = wd_ptr[i]
-                p1 = wd_ptr[i + 1]
-                if p1 - p0 >= LONG_ROW:
-                    for jj in range(p0, p1):
-                        s += wd_dat[jj] * gamma_sent[wd_idx[jj]]
-                else:
-                    for jj in range(p0, p1):
-                        col = wd_idx[jj]
-                        if col >= m:
-                            break
-                        s += wd_dat[jj] * gamma_sent[col]
-                acc[i] = s
+            _gather_duals(acc, n, m, wd_ptr, wd_idx, wd_dat, gamma_sent)
         if g_narrow:
             _add_runs(acc, run_col, g32, run_row, run_len, run_off, run_wd)
         else:
@@ -429,20 +439,7 @@ def float_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                         break
                     acc[col] += wd_dat[jj - offset] * g
         else:
-            for i in range(n):
-                s = acc[i]
-                p0 = wd_ptr[i]
-                p1 = wd_ptr[i + 1]
-                if p1 - p0 >= LONG_ROW:
-                    for jj in range(p0, p1):
-                        s += wd_dat[jj] * gamma[wd_idx[jj]]
-                else:
-                    for jj in range(p0, p1):
-                        col = wd_idx[jj]
-                        if col >= m:
-                            break
-                        s += wd_dat[jj] * gamma[col]
-                acc[i] = s
+            _gather_duals(acc, n, m, wd_ptr, wd_idx, wd_dat, gamma)
         sent_eq = 0
         sent_in = 0
         ops = 0
