@@ -102,6 +102,10 @@ def _stack_rows(patterns: list[CsrPattern], n_cols: int) -> tuple[np.ndarray, np
     return ptr.astype(dtype), idx.astype(dtype)
 
 
+# Largest (column, row group) table `Network.empty_for` marks pairs in (bytes); above it, a sort
+MAX_PAIR_TABLE = 1 << 24
+
+
 @dataclass
 class Network:
     """Synapse matrices, biases and fan-outs of one network (fixed or float values).
@@ -171,10 +175,19 @@ class Network:
                 entry_group = np.asarray(group, dtype=np.int64)[pattern.rows]
                 low = int(entry_group.min())
                 span = int(entry_group.max()) - low + 1
-                pairs = np.unique(pattern.indices.astype(np.int64) * span + (entry_group - low))
-                axons_var += k * np.bincount(pairs // span, minlength=n)
+                keys = pattern.indices.astype(np.int64) * span + (entry_group - low)
+                if n * span <= MAX_PAIR_TABLE:  # the pairs marked in an n x span table: no sort
+                    seen = np.zeros(n * span, dtype=bool)
+                    seen[keys] = True
+                    seen = seen.reshape(n, span)
+                    per_column = np.count_nonzero(seen, axis=1)
+                    groups = int(np.count_nonzero(seen.any(axis=0)))
+                else:
+                    per_column = np.bincount(np.unique(keys) // span, minlength=n)
+                    groups = int(np.unique(entry_group).size)
+                axons_var += k * per_column
                 # the A and G rows' groups also hold their A' / G' synapses: a second process
-                processes += k * (1 + (i > 0)) * int(np.unique(entry_group).size)
+                processes += k * (1 + (i > 0)) * groups
         # a constraint neuron's A' synapses form its own group's process (one per layer)
         axons_dual = k * (np.concatenate([np.diff(Ap.indptr), np.diff(Gp.indptr)]) > 0)
         size = NetworkSize(n, m_eq, m_in, k * Qp.nnz, k * Ap.nnz, k * Ap.nnz, k * Gp.nnz,

@@ -154,7 +154,8 @@ class CsrPattern:
 
 def ruiz_left_factor(pattern: CsrPattern, data: np.ndarray, iterations: int,
                      name: str) -> np.ndarray:
-    """Accumulated left Ruiz factor of a matrix given by (pattern, data), 2-norms.
+    """Accumulated left Ruiz factor of a matrix given by (pattern, data), 2-norms (lava's
+    preconditioner; every emulator setup runs it, so its passes are compiled when numba is there).
 
     Columns without stored entries get a right factor of 1 (their 1/sqrt(0) never multiplies a
     stored value, so this equals the dense computation).
@@ -162,6 +163,30 @@ def ruiz_left_factor(pattern: CsrPattern, data: np.ndarray, iterations: int,
     Raises:
         PreconditioningError: a row is zero (its factor would be 1/sqrt(0)); names the row.
     """
+    n_rows, n_cols = pattern.shape
+    if iterations == 0 or n_rows == 0:
+        return np.ones(n_rows)
+    if _ruiz_left_passes is None:  # pragma: no cover - numba is a dependency
+        return ruiz_left_factor_numpy(pattern, data, iterations, name)
+    left, zero_row = _ruiz_left_passes(pattern.rows, pattern.indices,
+                                       np.ascontiguousarray(data, dtype=float), n_rows, n_cols,
+                                       int(iterations))
+    if zero_row >= 0:
+        raise _zero_row_error(name, zero_row)
+    return left
+
+
+def _zero_row_error(name: str, row: int) -> PreconditioningError:
+    return PreconditioningError(
+        f"Ruiz equilibration of {name}: row {row} is zero (or not finite), so its "
+        f"factor 1/sqrt(row norm) is undefined (lava's preconditioner); remove the row, "
+        f"give it a non-zero entry, or use the kkt preconditioner, which takes zero rows"
+    )
+
+
+def ruiz_left_factor_numpy(pattern: CsrPattern, data: np.ndarray, iterations: int,
+                           name: str) -> np.ndarray:
+    """`ruiz_left_factor` in NumPy: the reference its compiled passes are tested against."""
     n_rows, n_cols = pattern.shape
     left = np.ones(n_rows)
     if iterations == 0 or n_rows == 0:
@@ -171,12 +196,7 @@ def ruiz_left_factor(pattern: CsrPattern, data: np.ndarray, iterations: int,
     for _ in range(iterations):
         row_norm = np.sqrt(np.bincount(pattern.rows, current * current, minlength=n_rows))
         if not np.all(row_norm > 0):
-            row = int(np.flatnonzero(~(row_norm > 0))[0])
-            raise PreconditioningError(
-                f"Ruiz equilibration of {name}: row {row} is zero (or not finite), so its "
-                f"factor 1/sqrt(row norm) is undefined (lava's preconditioner); remove the row, "
-                f"give it a non-zero entry, or use the kkt preconditioner, which takes zero rows"
-            )
+            raise _zero_row_error(name, int(np.flatnonzero(~(row_norm > 0))[0]))
         d_left = 1.0 / np.sqrt(row_norm)
         if square:
             d_right = d_left
@@ -188,6 +208,46 @@ def ruiz_left_factor(pattern: CsrPattern, data: np.ndarray, iterations: int,
         current = current * d_left[pattern.rows] * d_right[pattern.indices]
         left = left * d_left
     return left
+
+
+def _ruiz_left_passes_py(rows, cols, data, n_rows, n_cols, iterations):
+    """`ruiz_left_factor_numpy`'s passes as loops over the entries, with its order of operations
+    (np.bincount adds the squares in entry order; (v d_i) d_j), so both give the same factor bit
+    for bit. Returns (left, the first zero or non-finite row of the failing pass, or -1)."""
+    left = np.ones(n_rows)
+    current = data.copy()
+    row_norm = np.zeros(n_rows)
+    col_norm = np.zeros(n_cols)
+    d_left = np.ones(n_rows)
+    d_right = np.ones(n_cols)
+    square = n_rows == n_cols
+    for _ in range(iterations):
+        row_norm[:] = 0.0
+        col_norm[:] = 0.0
+        for k in range(rows.shape[0]):
+            sq = current[k] * current[k]
+            row_norm[rows[k]] += sq
+            col_norm[cols[k]] += sq
+        for i in range(n_rows):
+            r = np.sqrt(row_norm[i])
+            if not r > 0:
+                return left, i
+            d_left[i] = 1.0 / np.sqrt(r)
+        if square:
+            d_right[:] = d_left
+        else:
+            for j in range(n_cols):
+                c = np.sqrt(col_norm[j])
+                d_right[j] = 1.0 / np.sqrt(c) if c > 0 else 1.0
+        for k in range(rows.shape[0]):
+            current[k] = current[k] * d_left[rows[k]] * d_right[cols[k]]
+        for i in range(n_rows):
+            left[i] = left[i] * d_left[i]
+    return left, -1
+
+
+_ruiz_left_passes = (None if numba is None else
+                     numba.njit(cache=True, nogil=True)(_ruiz_left_passes_py))
 
 
 # Target row 2-norm of A_pre under method="kkt": just below 1, so a single-entry row (the initial

@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from experiments.benchmarks.synthetic_qp import SyntheticMpcSpec, synthetic_mpc_qp
+from neuro_solver import network
 from neuro_solver.adapter import NeuroSolver
 from neuro_solver.exceptions import SettingsError
 from neuro_solver.quantisation import (
@@ -62,9 +63,12 @@ def test_one_layer_floor_per_matrix_is_the_published_quantiser():
     assert np.array_equal(q.mantissas[0], m) and np.all(q.exponents[0] == e)
 
 
-@pytest.mark.parametrize("weights", [("row", 1), ("block", 1), ("matrix", 2), ("row", 2)])
-def test_network_weights_are_the_exact_sums_of_the_synapse_layers(weights):
-    mode, k = weights
+@pytest.mark.parametrize("weights", [("row", 1, True), ("block", 1, True), ("matrix", 2, True),
+                                     ("row", 2, True), ("row", 2, False), ("matrix", 2, False)])
+def test_network_weights_are_the_exact_sums_of_the_synapse_layers(weights, monkeypatch):
+    mode, k, pair_table = weights
+    if not pair_table:  # the fan-out count's fallback for tables too large to mark
+        monkeypatch.setattr(network, "MAX_PAIR_TABLE", 0)
     qp = synthetic_mpc_qp(SyntheticMpcSpec(horizon=3, friction=True, bounds=True), seed=2)
     solver = NeuroSolver(NeuroSettings.recommended_for_mpc(iterations=5, weight_exponents=mode,
                                                            weight_synapses=k))

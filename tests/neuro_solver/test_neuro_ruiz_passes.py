@@ -1,10 +1,19 @@
-"""The compiled KKT Ruiz passes against the NumPy ones (which use np.maximum.at over the
-entries), bit for bit: random patterns with empty rows and columns, zero and NaN entries."""
+"""The compiled Ruiz passes against the NumPy ones, bit for bit: the KKT passes (NumPy uses
+np.maximum.at over the entries) and lava's 2-norm passes (NumPy uses np.bincount), on random
+patterns with empty rows and columns, zero, NaN and widely spread entries."""
 
 import numpy as np
+import pytest
 import scipy.sparse as sp
 
-from neuro_solver.preconditioning import CsrPattern, kkt_ruiz_factors, kkt_ruiz_factors_numpy
+from neuro_solver.exceptions import PreconditioningError
+from neuro_solver.preconditioning import (
+    CsrPattern,
+    kkt_ruiz_factors,
+    kkt_ruiz_factors_numpy,
+    ruiz_left_factor,
+    ruiz_left_factor_numpy,
+)
 
 
 def test_compiled_kkt_ruiz_passes_equal_the_numpy_passes():
@@ -26,3 +35,42 @@ def test_compiled_kkt_ruiz_passes_equal_the_numpy_passes():
             want = kkt_ruiz_factors_numpy(Qp, np.abs(q), Ap, np.abs(a), 10)
         np.testing.assert_array_equal(got, want)
         assert np.isnan(got).any() == (trial % 5 == 0 and A.nnz > 0 and np.isnan(a).any())
+
+
+def _outcome(function, pattern, data, iterations):
+    try:
+        return function(pattern, data, iterations, "M")
+    except PreconditioningError as exc:
+        return str(exc)
+
+
+def test_compiled_lava_ruiz_passes_equal_the_numpy_passes():
+    rng = np.random.default_rng(12)
+    failures = 0
+    for trial in range(120):
+        m, n = (int(v) for v in rng.integers(1, 40, size=2))
+        if trial % 3 == 0:
+            n = m  # square: the right factor is the left one
+        M = sp.random(m, n, density=float(rng.uniform(0.05, 0.6)), random_state=trial,
+                      format="csc")
+        M.data *= rng.choice([-1.0, 1.0], size=M.nnz) * 10.0 ** rng.uniform(-4, 4, M.nnz)
+        if trial % 11 == 0 and M.nnz:
+            M.data[rng.integers(M.nnz)] = np.nan
+        pattern = CsrPattern.of(M)
+        data = pattern.data_of(M, "M")
+        iterations = int(rng.integers(0, 12))
+        got = _outcome(ruiz_left_factor, pattern, data, iterations)
+        want = _outcome(ruiz_left_factor_numpy, pattern, data, iterations)
+        if isinstance(want, str):  # a zero or non-finite row: the same error, naming the row
+            failures += 1
+            assert got == want
+        else:
+            np.testing.assert_array_equal(got, want)
+    assert 0 < failures < 120  # both outcomes were exercised
+
+
+def test_lava_ruiz_names_the_zero_row():
+    M = sp.csc_matrix(np.array([[1.0, 2.0], [0.0, 0.0], [3.0, 0.0]]))
+    pattern = CsrPattern.of(M)
+    with pytest.raises(PreconditioningError, match="row 1 is zero"):
+        ruiz_left_factor(pattern, pattern.data_of(M, "M"), 3, "M")
