@@ -31,6 +31,9 @@ _STATUS = {
 EQUILIBRATIONS = ("setup", "every_update")
 RESULT_RESIDUALS = ("stacked", "qp")
 OSQP_DEFAULT_SIGMA = 1e-6  # OSQP's default sigma, which the settings leave at OSQP's default
+# OSQP picks the first installed of its cuda, mkl and builtin algebras; naming builtin (QDLDL)
+# keeps the solver the settings were measured with (docs/osqp-settings.md) if another is installed
+OSQP_ALGEBRA = "builtin"
 
 
 @dataclass(frozen=True)
@@ -143,7 +146,7 @@ class OsqpSolver:
         except (QPFormatError, SolverError) as exc:
             raise SolverError(f"OSQP setup failed on QP {qp.name!r}: {exc}") from exc
         st = self._stacked
-        self._solver = osqp.OSQP()
+        self._solver = osqp.OSQP(algebra=OSQP_ALGEBRA)
         try:
             self._solver.setup(st.P_upper, st.q, st.C, st.l, st.u, **self._osqp_kwargs())
         except (ValueError, osqp.OSQPException) as exc:

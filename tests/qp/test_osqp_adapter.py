@@ -7,6 +7,7 @@ the variable scale the builder writes into `QP.metadata` is exercised without th
 from __future__ import annotations
 
 import numpy as np
+import osqp
 import pytest
 import scipy.sparse as sp
 
@@ -268,3 +269,20 @@ def test_result_residuals_are_the_qps_own(stage_qps, residuals, equilibration):
     assert r.primal_residual == pytest.approx(primal, rel=1e-9)
     assert r.dual_residual == pytest.approx(dual, rel=1e-9)
     assert r.objective == pytest.approx(objective, rel=1e-9)
+
+
+def test_workspace_uses_the_builtin_algebra_whatever_else_is_installed(stage_qps, monkeypatch):
+    """OSQP would pick an installed mkl or cuda algebra over QDLDL unless told; the adapter tells."""
+    made = []
+    real = osqp.OSQP
+
+    def recording(*args, **kwargs):
+        made.append(kwargs.get("algebra"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(osqp, "OSQP", recording)
+    qp, _ = stage_qps().qp()
+    solver = OsqpSolver()
+    solver.setup(qp)
+    assert made == ["builtin"]
+    assert solver.solve().status.usable
