@@ -36,6 +36,7 @@ from sim.held_signals import signals_deferred
 from sim.hooks import PhysicsHook, TickHook
 from sim.low_level import JointPdGains, LowLevelController
 from sim.metrics import TickSeries
+from sim.physics_tick import compiled_tick_available, load_compiled_tick, run_physics_tick
 from sim.terrain import Scene
 
 
@@ -53,10 +54,13 @@ class LoopConfig:
         initial_keyframe: MuJoCo keyframe the run starts from.
         initial_joint_noise_rad: std of a seeded perturbation of the initial joint angles.
         seed: seeds every random choice of the run.
-        compiled_low_level: run the joint controller's compiled per-step path
-            (`LowLevelController.prepare_tick`/`apply_step`); False runs the NumPy reference
-            (`apply`) at every step. Both give the same torques bit for bit; the reference path is
-            kept for side-by-side benchmarks (`quadmpc bench loop`).
+        compiled_low_level: run a tick's physics steps and the joint controller's law in one
+            compiled call (`sim.physics_tick`), or, with physics hooks (pushes) or where MuJoCo's
+            C functions cannot be called, the law's compiled per-step path
+            (`LowLevelController.prepare_tick`/`apply_step`, bit for bit `apply`); False runs the
+            NumPy reference (`apply`) at every step. The compiled tick's torques equal the
+            reference's to rounding (its J'f products are plain sums, not BLAS); the reference
+            path is kept for side-by-side benchmarks (`quadmpc bench loop`).
     """
 
     duration_s: float = 10.0
@@ -214,8 +218,16 @@ class ClosedLoop:
             [PushDisturbance(config.pushes, self._base_body)] if config.pushes else [])
         self.physics_hooks += list(physics_hooks)
         self.low_level = LowLevelController(robot, self.model, config.gains, config.torque_limit_nm)
-        if config.compiled_low_level:
-            self.low_level.load_compiled()  # before the run, not in its first tick
+        self._reset_warning_index = [int(w) for w in STATE_RESET_WARNINGS]
+        self._reset_warnings = np.asarray(self._reset_warning_index, dtype=np.int64)
+        # the whole tick's physics in one compiled call where MuJoCo's C functions can be
+        # called and no physics hook needs Python between the steps (sim.physics_tick)
+        self._compiled_tick = (config.compiled_low_level and not self.physics_hooks
+                               and compiled_tick_available())
+        if self._compiled_tick:  # before the run, not in its first tick
+            load_compiled_tick(self.model, self.low_level, self._base_body, self._reset_warnings)
+        elif config.compiled_low_level:
+            self.low_level.load_compiled()
         self._foot_body_ids = foot_body_ids(self.model, robot.foot_site_ids)
         self._yaw_unwrapped = 0.0
         self._tick = 0
@@ -223,7 +235,6 @@ class ClosedLoop:
         self._t_wall0 = 0.0
         self._ended = False
         self._warning_numbers = self.data.warning.number  # a view: MuJoCo updates it in place
-        self._reset_warning_index = [int(w) for w in STATE_RESET_WARNINGS]
         self._last_good_time_s = 0.0
         self.last_outcome: LoopOutcome | None = None
 
@@ -366,7 +377,17 @@ class ClosedLoop:
             self.low_level.check_references(*refs)
         # views into MjData, updated in place by every step
         qvel, base_rot_z = d.qvel, d.xmat[self._base_body, 6:9]
-        for step in range(cfg.steps_per_tick):
+        if self._compiled_tick:
+            physics = run_physics_tick(self.model, d, self.low_level, cfg.steps_per_tick,
+                                       self._base_body, self._reset_warnings)
+            vel_sum, yaw_rate_sum = physics.base_vel_sum_world_mps, physics.yaw_rate_sum_radps
+            n_sum = physics.healthy_steps
+            if physics.healthy_steps:
+                self._last_good_time_s = physics.last_good_time_s
+            if physics.unstable:
+                outcome.simulation_unstable, outcome.status = True, "simulation_unstable"
+                outcome.unstable_time_s = self._last_good_time_s
+        for step in range(0 if self._compiled_tick else cfg.steps_per_tick):
             healthy = (self._physics_step_compiled(step) if compiled
                        else self._physics_step(refs, step))
             if not healthy:

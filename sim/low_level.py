@@ -19,11 +19,13 @@ the robot's joint order (``robot.joint_names``); they reach MuJoCo's ``ctrl`` on
 ``robot.mj_qvel_index``, never literal slices.
 
 Two implementations of the same arithmetic: `torque_nm`/`apply` (NumPy, one call per physics
-step: the reference the tests check against Pinocchio and MuJoCo) and `prepare_tick`/`apply_step`,
-which the loop runs: the references are validated and laid out once per tick, the per-foot
-J_cj' f products stay the same NumPy expression, and the rest of the law (bias, PD, clip, the
-write to ``ctrl``) is one compiled call per step (numba), with the same operations in the same
-order, so both give the same torques bit for bit.
+step: the reference the tests check against Pinocchio and MuJoCo) and `prepare_tick`/`apply_step`:
+the references are validated and laid out once per tick, the per-foot J_cj' f products stay the
+same NumPy expression, and the rest of the law (bias, PD, clip, the write to ``ctrl``) is one
+compiled call per step (numba), with the same operations in the same order, so both give the same
+torques bit for bit. The loop runs the prepared tick's law inside its compiled physics tick
+(`sim.physics_tick`, equal to rounding), and `apply_step` where a physics hook needs Python
+between the steps.
 """
 
 from __future__ import annotations
@@ -171,6 +173,23 @@ class LowLevelController:
                       np.ascontiguousarray(qd_ref_radps, dtype=float),
                       np.ascontiguousarray(forces_world_n, dtype=float), stance, feet)
 
+    def prepared_tick(self) -> tuple:
+        """The prepared tick's references and the law's constants, for the compiled physics tick
+        (`sim.physics_tick`): (q_ref, qd_ref, forces, stance, site_ids, qpos_index, qvel_index,
+        actuators, gear, kp, kd, torque limit, the Jacobian, J'f and torque buffers).
+
+        Raises:
+            SimInputError: no tick prepared.
+        """
+        if self._tick is None:
+            raise SimInputError("prepared_tick called before prepare_tick")
+        q_ref, qd_ref, forces, stance, _ = self._tick
+        g = self.gains
+        return (q_ref, qd_ref, forces, stance, np.asarray(self._site_ids, dtype=np.int32),
+                self._qpos_index, self._qvel_index, self._actuators, self._gear,
+                float(g.kp_nm_per_rad), float(g.kd_nms_per_rad), self.torque_limit_nm, self._jac,
+                self._jtf, self._tau)
+
     def load_compiled(self) -> None:
         """Load (or compile) the per-step torque law now, on a scratch state: numba does it at
         the first call, ~0.3 s, which would otherwise fall into the loop's first tick."""
@@ -179,6 +198,11 @@ class LowLevelController:
         self.prepare_tick(np.zeros((1, n_joints)), np.zeros((1, n_joints)),
                           np.zeros((1, n_feet, FORCE_DIM)), np.zeros((1, n_feet), dtype=bool))
         self.apply_step(scratch, 0)
+        self.release_tick()
+
+    def release_tick(self) -> None:
+        """Forget the prepared tick: `apply_step` and `prepared_tick` then raise until the next
+        `prepare_tick`."""
         self._tick = None
 
     def apply_step(self, data: mujoco.MjData, step: int) -> np.ndarray:

@@ -7,9 +7,10 @@ library the bindings use is loaded into LLVM's symbol table and the function is 
 baked into the cache) and runs the very same C code as the bindings, bit for bit.
 
 A C declaration that does not match the library would corrupt memory without an error, so
-`c_ray_available()` uses the C path only when the header shipped with the installed bindings
-declares `mj_ray` exactly as below (checked once per process, where the library is also loaded);
-callers fall back to the bindings otherwise.
+`c_ray_available()` (the terrain's ray casts) and `c_step_available()` (the physics tick's
+`mj_step1`, `mj_step2`, `mj_jacSite`) allow the C path only when the header shipped with the
+installed bindings declares the functions exactly as below (checked once per process, where the
+library is also loaded); callers fall back to the bindings otherwise.
 
 Pointers are passed as integers (`MjModel._address`, `MjData._address`) or as `array.ctypes`.
 """
@@ -37,17 +38,21 @@ def _library_path() -> Path:
     return found[0]
 
 
-# The declaration `mj_ray` below stands for, as mujoco.h writes it (whitespace aside).
+# The declarations below stand for these, as mujoco.h writes them (whitespace aside).
 MJ_RAY_DECLARATION = ("MJAPI mjtNum mj_ray(const mjModel* m, const mjData* d, const mjtNum pnt[3], "
                       "const mjtNum vec[3], const mjtByte* geomgroup, mjtBool flg_static, "
                       "int bodyexclude, int geomid[1], mjtNum normal[3]);")
+MJ_STEP_DECLARATIONS = (
+    "MJAPI void mj_step1(const mjModel* m, mjData* d);",
+    "MJAPI void mj_step2(const mjModel* m, mjData* d);",
+    "MJAPI void mj_jacSite(const mjModel* m, const mjData* d, mjtNum* jacp, mjtNum* jacr, "
+    "int site);",
+)
 
 
-@functools.cache
-def c_ray_available() -> bool:
-    """Whether compiled code may call `mj_ray` here: the installed bindings' header declares it
-    as `MJ_RAY_DECLARATION`, their mjtNum is a double (their arrays are float64), and their
-    library loads (it is then loaded)."""
+def _declared(declarations: tuple[str, ...]) -> bool:
+    """Whether the installed bindings' header declares each of `declarations` exactly, their
+    mjtNum is a double (their arrays are float64), and their library loads (it is then loaded)."""
     include = Path(mujoco.__file__).parent / "include" / "mujoco"
     try:
         header = " ".join((include / "mujoco.h").read_text().split())
@@ -55,13 +60,27 @@ def c_ray_available() -> bool:
     except (OSError, ImportError):
         return False
     doubles = mujoco.MjData(mujoco.MjModel.from_xml_string("<mujoco/>")).qpos.dtype == np.float64
-    if " ".join(MJ_RAY_DECLARATION.split()) not in header or not doubles:
+    if not doubles or any(" ".join(d.split()) not in header for d in declarations):
         return False
     try:
         llvm.load_library_permanently(str(library))
     except RuntimeError:
         return False
     return True
+
+
+@functools.cache
+def c_ray_available() -> bool:
+    """Whether compiled code may call `mj_ray` here (`MJ_RAY_DECLARATION`, see `_declared`)."""
+    return _declared((MJ_RAY_DECLARATION,))
+
+
+@functools.cache
+def c_step_available() -> bool:
+    """Whether compiled code may call `mj_step1`, `mj_step2` and `mj_jacSite` here
+    (`MJ_STEP_DECLARATIONS`, see `_declared`)."""
+    return _declared(MJ_STEP_DECLARATIONS)
+
 
 # mjtNum mj_ray(const mjModel* m, const mjData* d, const mjtNum pnt[3], const mjtNum vec[3],
 #               const mjtByte* geomgroup, mjtBool flg_static, int bodyexclude, int geomid[1],
@@ -70,3 +89,10 @@ mj_ray = types.ExternalFunction("mj_ray", types.float64(
     types.intp, types.intp, types.CPointer(types.float64), types.CPointer(types.float64),
     types.CPointer(types.uint8), types.uint8, types.int32, types.CPointer(types.int32),
     types.CPointer(types.float64)))
+# void mj_step1(const mjModel* m, mjData* d); void mj_step2(...): the two halves of mj_step
+mj_step1 = types.ExternalFunction("mj_step1", types.void(types.intp, types.intp))
+mj_step2 = types.ExternalFunction("mj_step2", types.void(types.intp, types.intp))
+# void mj_jacSite(const mjModel* m, const mjData* d, mjtNum* jacp, mjtNum* jacr, int site);
+# jacr is passed as an integer so that 0 is its NULL (a pointer and an intp share a register)
+mj_jacSite = types.ExternalFunction("mj_jacSite", types.void(
+    types.intp, types.intp, types.CPointer(types.float64), types.intp, types.int32))

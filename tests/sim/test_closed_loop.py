@@ -91,16 +91,20 @@ def test_same_seed_same_run(tmp_path):
 
 
 def test_compiled_and_reference_low_level_paths_run_the_same_walk(tmp_path):
-    """The loop's compiled joint-controller path and the NumPy reference path (kept for the
-    side-by-side benchmark) give the same run, bit for bit."""
+    """The loop's compiled physics tick and the NumPy reference path (kept for the side-by-side
+    benchmark) run the same walk: the compiled J'f products are plain sums where NumPy calls BLAS,
+    so the two differ by rounding, which 30 ticks of the closed loop must not grow."""
     kwargs = {"duration_s": 0.6, "initial_joint_noise_rad": 0.02, "seed": 3}
     a = walk_records(tmp_path / "a", compiled_low_level=True, **kwargs)
     b = walk_records(tmp_path / "b", compiled_low_level=False, **kwargs)
     assert len(a) == len(b) == 30
     for ra, rb in zip(a, b):
-        np.testing.assert_array_equal(ra.base_pos_world_m, rb.base_pos_world_m)
-        np.testing.assert_array_equal(ra.base_vel_world_mps, rb.base_vel_world_mps)
-        assert ra.yaw_rate_radps == rb.yaw_rate_radps
+        # measured: ~1e-15 m, ~1e-14 m/s, ~1e-11 in the planned inputs (N, rad/s)
+        np.testing.assert_allclose(ra.base_pos_world_m, rb.base_pos_world_m, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ra.base_vel_world_mps, rb.base_vel_world_mps, rtol=0,
+                                   atol=1e-11)
+        assert ra.yaw_rate_radps == pytest.approx(rb.yaw_rate_radps, abs=1e-11)
+        np.testing.assert_allclose(ra.plan.us, rb.plan.us, rtol=0, atol=1e-8)
 
 
 def test_a_fall_ends_the_run_with_a_summary_not_an_exception(tmp_path):
