@@ -171,15 +171,17 @@ def path_clearance_m(start_xy_m: np.ndarray, end_xy_m: np.ndarray, query: Height
 def _base_sampling(offsets_bytes: bytes, n_feet: int, smoothing_m: float
                    ) -> tuple[np.ndarray, np.ndarray]:
     """`ground_under_base`'s heading-frame sample points (F, 3, 2), each nominal foot point and
-    two neighbours along x, and its plane design (F, 3): fixed per robot and settings, so
-    computed once (keyed by the offsets' bytes). Read only."""
+    two neighbours along x, and the row of its plane fit's pseudo-inverse that gives the slope
+    along x (F,): fixed per robot and settings, so computed once (keyed by the offsets' bytes).
+    Read only."""
     off = np.frombuffer(offsets_bytes, dtype=float).reshape(n_feet, 2)
     along = np.array([-smoothing_m, 0.0, smoothing_m])
     local = off[:, None, :] + np.stack([along, np.zeros(3)], axis=1)[None]
     design = np.concatenate([np.ones((n_feet, 1)), off], axis=1)
+    slope_x = np.ascontiguousarray(np.linalg.pinv(design)[1])
     local.flags.writeable = False
-    design.flags.writeable = False
-    return local, design
+    slope_x.flags.writeable = False
+    return local, slope_x
 
 
 def ground_under_base(base_xy_m: np.ndarray, yaw_rad: np.ndarray, foot_offsets_base_m: np.ndarray,
@@ -196,10 +198,10 @@ def ground_under_base(base_xy_m: np.ndarray, yaw_rad: np.ndarray, foot_offsets_b
     """
     c, s = np.cos(yaw_rad)[:, None], np.sin(yaw_rad)[:, None]
     off = np.ascontiguousarray(foot_offsets_base_m, dtype=float)
-    local, design = _base_sampling(off.tobytes(), off.shape[0], float(cfg.reference_smoothing_m))
+    local, slope_x = _base_sampling(off.tobytes(), off.shape[0], float(cfg.reference_smoothing_m))
     wx = base_xy_m[:, None, None, 0] + c[..., None] * local[..., 0] - s[..., None] * local[..., 1]
     wy = base_xy_m[:, None, None, 1] + s[..., None] * local[..., 0] + c[..., None] * local[..., 1]
     h, _ = query.heights(np.stack([wx, wy], axis=-1))
     h_feet = h.mean(axis=-1)  # (K, F)
-    coef = np.linalg.lstsq(design, h_feet.T, rcond=None)[0]  # (3, K)
-    return h_feet.mean(axis=1), -np.arctan(coef[1])
+    # the least-squares plane's slope along x, as lstsq would fit it (to rounding)
+    return h_feet.mean(axis=1), -np.arctan(h_feet @ slope_x)

@@ -174,7 +174,8 @@ def test_distinct_rows_agrees_with_numpy_unique_and_rebuilds_the_rows():
 
 
 def _ground_under_base_reference(base_xy, yaw, off, query, cfg):
-    """ground_under_base as first written: the sample points and the design built per call."""
+    """ground_under_base as first written: the sample points and the design built per call, the
+    plane fitted by lstsq."""
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     along = np.array([-cfg.reference_smoothing_m, 0.0, cfg.reference_smoothing_m])
     local = off[:, None, :] + np.stack([along, np.zeros(3)], axis=1)[None]
@@ -200,4 +201,6 @@ def test_ground_under_base_with_its_sampling_computed_once_equals_the_per_call_c
             for _ in range(2):  # the second call reads the cached sampling
                 got = ground_under_base(base, yaw, off, query, cfg)
                 want = _ground_under_base_reference(base, yaw, off, query, cfg)
-                assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+                # heights bit for bit; the slope from a pseudo-inverse instead of lstsq
+                assert np.array_equal(got[0], want[0])
+                np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-13)
