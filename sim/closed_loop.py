@@ -54,13 +54,16 @@ class LoopConfig:
         initial_keyframe: MuJoCo keyframe the run starts from.
         initial_joint_noise_rad: std of a seeded perturbation of the initial joint angles.
         seed: seeds every random choice of the run.
-        compiled_low_level: run a tick's physics steps and the joint controller's law in one
-            compiled call (`sim.physics_tick`), or, with physics hooks (pushes) or where MuJoCo's
-            C functions cannot be called, the law's compiled per-step path
+        compiled_low_level: run the joint controller's compiled path: the whole tick in one
+            compiled call (see `compiled_physics_tick`) or the law's compiled per-step path
             (`LowLevelController.prepare_tick`/`apply_step`, bit for bit `apply`); False runs the
-            NumPy reference (`apply`) at every step. The compiled tick's torques equal the
-            reference's to rounding (its J'f products are plain sums, not BLAS); the reference
-            path is kept for side-by-side benchmarks (`quadmpc bench loop`).
+            NumPy reference (`apply`) at every step, kept for side-by-side benchmarks
+            (`quadmpc bench loop`).
+        compiled_physics_tick: with `compiled_low_level`, run a tick's physics steps and the law
+            in one compiled call to MuJoCo's C functions (`sim.physics_tick`), unless a physics
+            hook (a push) needs Python between the steps or the C functions cannot be called
+            here; its torques equal the reference's to rounding (its J'f products are plain
+            sums, not BLAS). False: the per-step path.
     """
 
     duration_s: float = 10.0
@@ -75,6 +78,7 @@ class LoopConfig:
     initial_joint_noise_rad: float = 0.0
     seed: int = 0
     compiled_low_level: bool = True
+    compiled_physics_tick: bool = True
 
     def __post_init__(self) -> None:
         for name in ("duration_s", "physics_dt_s", "mpc_rate_hz", "torque_limit_nm",
@@ -222,8 +226,8 @@ class ClosedLoop:
         self._reset_warnings = np.asarray(self._reset_warning_index, dtype=np.int64)
         # the whole tick's physics in one compiled call where MuJoCo's C functions can be
         # called and no physics hook needs Python between the steps (sim.physics_tick)
-        self._compiled_tick = (config.compiled_low_level and not self.physics_hooks
-                               and compiled_tick_available())
+        self._compiled_tick = (config.compiled_low_level and config.compiled_physics_tick
+                               and not self.physics_hooks and compiled_tick_available())
         if self._compiled_tick:  # before the run, not in its first tick
             load_compiled_tick(self.model, self.low_level, self._base_body, self._reset_warnings)
         elif config.compiled_low_level:

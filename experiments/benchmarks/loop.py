@@ -13,13 +13,15 @@ ratios. The paths differ only in how the work is done, not in the controller (`L
               iterations, at most 30 of them on the hard QPs, the result's residuals from the
               adapter's stacked matrix (`OsqpSettings.result_residuals = "stacked"`), each
               tick's equality values gathered into the fixed pattern
-              (`MpcConfig.gather_qp_values`), the compiled joint-controller step
+              (`MpcConfig.gather_qp_values`), a tick's physics steps and the joint law in one
+              compiled call (`LoopConfig.compiled_physics_tick`)
     baseline  the loop before the OSQP-loop work of issue 12: termination tested every 25
               iterations (OSQP's default), at most 50, residuals from the QP's blocks ("qp"),
-              the pattern copied and filled block by block every tick; the same equilibration
-              and compiled joint controller
+              the pattern copied and filled block by block every tick, the physics stepped from
+              Python around the compiled joint-law step; the same equilibration
 The QP builds give the same QP bit for bit and the residuals the same values; the termination
-interval and the cap change OSQP's iterates (speed errors are printed beside the times). What
+interval and the cap change OSQP's iterates, the compiled tick the physics' last bits (speed
+errors are printed beside the times). What
 both paths share (the terrain queries' compiled ray loop, the compiled law loaded before the run,
 the per-tick constants of the footholds, references and bounds) is not in the ratios.
 The earlier path of the first part of issue 12 (OSQP re-equilibrating at every update, NumPy
@@ -77,6 +79,7 @@ class LoopPath:
     solver_settings: Any
     compiled_low_level: bool = True
     gather_qp_values: bool = True
+    compiled_physics_tick: bool = True
 
 
 def path_settings(path: str, solver: str, formulation: str) -> LoopPath:
@@ -93,7 +96,8 @@ def path_settings(path: str, solver: str, formulation: str) -> LoopPath:
         return LoopPath(settings)
     return LoopPath(replace(settings, check_termination=BASELINE_CHECK_TERMINATION,
                             max_iter=max(settings.max_iter, BASELINE_MAX_ITER),
-                            result_residuals="qp"), gather_qp_values=False)
+                            result_residuals="qp"), gather_qp_values=False,
+                    compiled_physics_tick=False)
 
 
 def _walk_config(horizon: int, duration_s: float, solver: str, path: str, out_dir: Path,
@@ -106,7 +110,8 @@ def _walk_config(horizon: int, duration_s: float, solver: str, path: str, out_di
     return WalkConfig(mpc=MpcConfig(horizon=horizon, formulation=formulation,
                                     gather_qp_values=setup.gather_qp_values),
                       loop=LoopConfig(duration_s=duration_s,
-                                      compiled_low_level=setup.compiled_low_level),
+                                      compiled_low_level=setup.compiled_low_level,
+                                      compiled_physics_tick=setup.compiled_physics_tick),
                       solver=solver, solver_settings=setup.solver_settings,
                       output_dir=out_dir / f"N{horizon}-{path}", record=record, progress=False,
                       name=f"bench-loop-N{horizon}-{path}")

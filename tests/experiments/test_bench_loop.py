@@ -44,6 +44,7 @@ def test_paths_differ_only_in_how_the_work_is_done():
     current = path_settings("current", "osqp", "hard")
     baseline = path_settings("baseline", "osqp", "hard")
     assert current.compiled_low_level and baseline.compiled_low_level
+    assert current.compiled_physics_tick and not baseline.compiled_physics_tick
     assert current.gather_qp_values and not baseline.gather_qp_values
     cur, base = current.solver_settings, baseline.solver_settings
     assert (cur.check_termination, base.check_termination) == (10, 25)

@@ -93,11 +93,17 @@ def test_same_seed_same_run(tmp_path):
 def test_compiled_and_reference_low_level_paths_run_the_same_walk(tmp_path):
     """The loop's compiled physics tick and the NumPy reference path (kept for the side-by-side
     benchmark) run the same walk: the compiled J'f products are plain sums where NumPy calls BLAS,
-    so the two differ by rounding, which 30 ticks of the closed loop must not grow."""
+    so the two differ by rounding, which 30 ticks of the closed loop must not grow. The compiled
+    per-step law gives the reference's walk bit for bit."""
     kwargs = {"duration_s": 0.6, "initial_joint_noise_rad": 0.02, "seed": 3}
     a = walk_records(tmp_path / "a", compiled_low_level=True, **kwargs)
     b = walk_records(tmp_path / "b", compiled_low_level=False, **kwargs)
-    assert len(a) == len(b) == 30
+    c = walk_records(tmp_path / "c", compiled_low_level=True, compiled_physics_tick=False,
+                     **kwargs)
+    assert len(a) == len(b) == len(c) == 30
+    for rb, rc in zip(b, c):  # the compiled per-step law (pushes run it) is the reference's
+        np.testing.assert_array_equal(rc.base_pos_world_m, rb.base_pos_world_m)
+        np.testing.assert_array_equal(rc.plan.us, rb.plan.us)
     for ra, rb in zip(a, b):
         # measured: ~1e-15 m, ~1e-14 m/s, ~1e-11 in the planned inputs (N, rad/s)
         np.testing.assert_allclose(ra.base_pos_world_m, rb.base_pos_world_m, rtol=0, atol=1e-12)
