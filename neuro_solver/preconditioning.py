@@ -41,6 +41,7 @@ All operations work on CSR data arrays with the sparsity pattern fixed at constr
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -164,13 +165,17 @@ def ruiz_left_factor(pattern: CsrPattern, data: np.ndarray, iterations: int,
         PreconditioningError: a row is zero (its factor would be 1/sqrt(0)); names the row.
     """
     n_rows, n_cols = pattern.shape
+    data = np.ascontiguousarray(data, dtype=float)
+    if data.shape != pattern.rows.shape:  # the compiled passes would read past the array
+        raise PreconditioningError(f"Ruiz equilibration of {name}: {data.shape[0]} values for "
+                                   f"{pattern.nnz} stored entries")
+    iterations = operator.index(iterations)
     if iterations == 0 or n_rows == 0:
         return np.ones(n_rows)
     if _ruiz_left_passes is None:  # pragma: no cover - numba is a dependency
         return ruiz_left_factor_numpy(pattern, data, iterations, name)
-    left, zero_row = _ruiz_left_passes(pattern.rows, pattern.indices,
-                                       np.ascontiguousarray(data, dtype=float), n_rows, n_cols,
-                                       int(iterations))
+    left, zero_row = _ruiz_left_passes(pattern.rows, pattern.indices, data, n_rows, n_cols,
+                                       iterations)
     if zero_row >= 0:
         raise _zero_row_error(name, zero_row)
     return left

@@ -63,7 +63,9 @@ class LoopConfig:
             in one compiled call to MuJoCo's C functions (`sim.physics_tick`), unless a physics
             hook (a push) needs Python between the steps or the C functions cannot be called
             here; its torques equal the reference's to rounding (its J'f products are plain
-            sums, not BLAS). False: the per-step path.
+            sums, not BLAS). False: the per-step path. Chosen when the loop is built (a physics
+            hook added to `physics_hooks` later is not seen), and left for the per-step path
+            if MuJoCo's arena use passes `COMPILED_TICK_ARENA_SHARE`.
     """
 
     duration_s: float = 10.0
@@ -154,6 +156,10 @@ class TickRecord:
 
 
 # MuJoCo's warnings whose check resets the state (mj_checkPos, mj_checkVel, mj_checkAcc).
+# The compiled physics tick runs while MuJoCo's arena high-water mark stays below this share of
+# the arena: an mju_error (the arena full) inside compiled code ends the process, where through
+# the bindings it is an exception the run survives with its outputs closed.
+COMPILED_TICK_ARENA_SHARE = 0.5
 STATE_RESET_WARNINGS: tuple[mujoco.mjtWarning, ...] = (
     mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
     mujoco.mjtWarning.mjWARN_BADQACC)
@@ -373,6 +379,10 @@ class ClosedLoop:
             wall_times_s={"measure": t_ctrl - t_meas, **plan.timings_s},
         )
         vel_sum, yaw_rate_sum, n_sum = np.zeros(3), 0.0, 0
+        if self._compiled_tick and d.maxuse_arena > COMPILED_TICK_ARENA_SHARE * self.model.narena:
+            # MuJoCo's out-of-memory error cannot become a Python exception inside compiled code
+            # (its default handler ends the process): step through the bindings from here on
+            self._compiled_tick = False
         refs = self._tick_references(plan, float(d.time), cfg.steps_per_tick)
         compiled = cfg.compiled_low_level
         if compiled:

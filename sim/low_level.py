@@ -167,6 +167,12 @@ class LowLevelController:
             SimInputError: naming the array (see `check_references`).
         """
         self.check_references(q_ref_rad, qd_ref_radps, forces_world_n, stance)
+        steps = {name: np.shape(value)[0] if np.ndim(value) > 1 else None for name, value in
+                 (("q_ref_rad", q_ref_rad), ("qd_ref_radps", qd_ref_radps),
+                  ("forces_world_n", forces_world_n), ("stance", stance))}
+        if None in steps.values() or len(set(steps.values())) != 1:
+            raise SimInputError("prepare_tick needs one row per physics step in every array, got "
+                                + ", ".join(f"{k} {v}" for k, v in steps.items()))
         stance = np.ascontiguousarray(stance)
         feet = [[foot for foot, on in enumerate(row) if on] for row in stance.tolist()]
         self._tick = (np.ascontiguousarray(q_ref_rad, dtype=float),

@@ -18,7 +18,7 @@ import numba
 import numpy as np
 
 from sim import mujoco_c
-from sim.exceptions import SimInputError
+from sim.exceptions import SimConfigError, SimInputError
 from sim.low_level import LowLevelController, _torque_to_ctrl
 
 
@@ -63,10 +63,26 @@ def run_physics_tick(model: mujoco.MjModel, data: mujoco.MjData, low_level: LowL
     """`n_steps` physics steps of the tick `low_level.prepare_tick` holds; stops after a step that
     raised one of `reset_warnings` (mjtWarning indices, whose counters must be zero at the start).
 
-    Needs `compiled_tick_available()`.
+    The compiled code reads and writes MjData's arrays without the bindings' checks, so the
+    sizes are checked here.
+
+    Raises:
+        SimConfigError: MuJoCo's C functions cannot be called here (`compiled_tick_available`),
+            or `model`, `data` and the controller's model differ in size.
+        SimInputError: no tick prepared, or fewer steps prepared than asked for.
     """
+    if not compiled_tick_available():  # the C symbols would be unresolved: a crash, not an error
+        raise SimConfigError("the compiled physics tick needs MuJoCo's C functions, which this "
+                             "installation does not declare as sim.mujoco_c expects")
     (q_ref, qd_ref, forces, stance, site_ids, qpos_index, qvel_index, actuators, gear, kp, kd,
      limit, jac, jtf, tau) = low_level.prepared_tick()
+    sizes = {"model (nq, nv, nu)": (model.nq, model.nv, model.nu),
+             "data (nq, nv, nu)": (data.qpos.shape[0], data.qvel.shape[0], data.ctrl.shape[0]),
+             "the controller's model (nq, nv, nu)": (low_level.model.nq, low_level.model.nv,
+                                                     low_level.model.nu)}
+    if len(set(sizes.values())) != 1 or jac.shape[1] != model.nv:
+        raise SimConfigError("run_physics_tick: the sizes differ: " + ", ".join(
+            f"{name} {value}" for name, value in sizes.items()))
     if q_ref.shape[0] < n_steps:
         raise SimInputError(f"the prepared tick has {q_ref.shape[0]} steps, {n_steps} asked for")
     sums = np.zeros(5)  # base velocity (3), yaw rate, time after the last healthy step

@@ -99,6 +99,15 @@ def test_network_weights_are_the_exact_sums_of_the_synapse_layers(weights, monke
     assert size["synapses_per_weight"] == k
     assert size["synapses_A"] == k * qp.A.nnz
     assert size["connection_processes"] >= 5 * k  # Q, A, A', G, G' at least
+    if mode in ("row", "matrix"):
+        # one process per (group with synapses, layer) for Q, two (A and A', G and G') for A, G
+        W = net.W_x.tocsr()
+        processes = 0
+        for i, (start, stop) in enumerate(((0, n), (n, n + m_eq), (n + m_eq, n + m_eq + net.m_in))):
+            rows_with_entries = int(np.count_nonzero(np.diff(W.indptr[start:stop + 1])))
+            groups = rows_with_entries if mode == "row" else int(rows_with_entries > 0)
+            processes += k * (1 + (i > 0)) * groups
+        assert size["connection_processes"] == processes
 
 
 def test_precision_options_are_labelled_and_leave_faithful_false():

@@ -74,3 +74,15 @@ def test_lava_ruiz_names_the_zero_row():
     pattern = CsrPattern.of(M)
     with pytest.raises(PreconditioningError, match="row 1 is zero"):
         ruiz_left_factor(pattern, pattern.data_of(M, "M"), 3, "M")
+
+
+def test_lava_ruiz_checks_its_inputs():
+    """The compiled passes index the data by the pattern: a short array or a fractional pass
+    count is refused, not read past or truncated."""
+    M = sp.csc_matrix(np.array([[1.0, 2.0], [0.0, 3.0]]))
+    pattern = CsrPattern.of(M)
+    data = pattern.data_of(M, "M")
+    with pytest.raises(PreconditioningError, match="2 values for 3 stored entries"):
+        ruiz_left_factor(pattern, data[:2], 3, "M")
+    with pytest.raises(TypeError):
+        ruiz_left_factor(pattern, data, 2.5, "M")

@@ -47,10 +47,67 @@ def walk(tmp_path: Path, *, duration_s: float, command=VelocityCommand(0.5), gai
     return run_walk(config, extra_hooks=hooks)
 
 
-def walk_records(tmp_path: Path, **kwargs) -> list:
+def walk_records(tmp_path: Path, hooks=(), **kwargs) -> list:
     keep = KeepRecords()
-    walk(tmp_path, hooks=(keep,), **kwargs)
+    walk(tmp_path, hooks=(keep, *hooks), **kwargs)
     return keep.records
+
+
+class PhysicsPath:
+    """Tick hook noting whether each tick ran the compiled physics tick."""
+
+    def __init__(self):
+        self.compiled_tick = []
+
+    def on_tick(self, loop, record):
+        self.compiled_tick.append(loop._compiled_tick)
+
+    def on_end(self, loop, outcome):
+        pass
+
+
+class KickBase:
+    """Tick hook applying a generalised force on the base after tick `tick`: the physics blows
+    up and MuJoCo resets the state, during the next tick's steps."""
+
+    def __init__(self, tick: int, force: float):
+        self.tick, self.force = tick, force
+        self.outcome = None
+
+    def on_tick(self, loop, record):
+        if record.tick == self.tick:
+            loop.data.qfrc_applied[0] = self.force
+
+    def on_end(self, loop, outcome):
+        self.outcome = outcome
+
+
+@pytest.mark.parametrize("force", [1e12, 1e9])  # a reset at the tick's first step, mid-tick
+def test_an_unstable_simulation_ends_the_same_way_with_the_compiled_tick(tmp_path, force):
+    ends = []
+    for compiled_tick in (True, False):
+        kick, path = KickBase(5, force), PhysicsPath()
+        records = walk_records(tmp_path / str(compiled_tick), duration_s=0.4, hooks=(kick, path),
+                               compiled_physics_tick=compiled_tick)
+        assert path.compiled_tick[-1] is compiled_tick
+        o = kick.outcome
+        assert o.simulation_unstable and o.status == "simulation_unstable"
+        ends.append((o.unstable_time_s, o.sim_time_s, len(records), o.simulator_warnings))
+    assert ends[0] == ends[1]
+
+
+def test_the_loop_leaves_the_compiled_tick_when_mujocos_arena_fills(tmp_path, monkeypatch):
+    """Above the arena share the loop steps through the bindings (where MuJoCo's out-of-memory
+    error is an exception the run survives): then the per-step law's walk, bit for bit."""
+    import sim.closed_loop as closed_loop
+
+    monkeypatch.setattr(closed_loop, "COMPILED_TICK_ARENA_SHARE", 0.0)
+    path = PhysicsPath()
+    a = walk_records(tmp_path / "a", duration_s=0.2, hooks=(path,))
+    b = walk_records(tmp_path / "b", duration_s=0.2, compiled_physics_tick=False)
+    assert path.compiled_tick == [False] * 10
+    for ra, rb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(ra.base_pos_world_m, rb.base_pos_world_m)
 
 
 def test_trot_smoke(tmp_path):
@@ -96,7 +153,9 @@ def test_compiled_and_reference_low_level_paths_run_the_same_walk(tmp_path):
     so the two differ by rounding, which 30 ticks of the closed loop must not grow. The compiled
     per-step law gives the reference's walk bit for bit."""
     kwargs = {"duration_s": 0.6, "initial_joint_noise_rad": 0.02, "seed": 3}
-    a = walk_records(tmp_path / "a", compiled_low_level=True, **kwargs)
+    tick_used = PhysicsPath()
+    a = walk_records(tmp_path / "a", compiled_low_level=True, hooks=(tick_used,), **kwargs)
+    assert tick_used.compiled_tick == [True] * 30  # (not the reference compared with itself)
     b = walk_records(tmp_path / "b", compiled_low_level=False, **kwargs)
     c = walk_records(tmp_path / "c", compiled_low_level=True, compiled_physics_tick=False,
                      **kwargs)

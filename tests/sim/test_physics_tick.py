@@ -10,7 +10,7 @@ import pytest
 
 from robots import load_robot
 from sim.closed_loop import STATE_RESET_WARNINGS
-from sim.exceptions import SimInputError
+from sim.exceptions import SimConfigError, SimInputError
 from sim.low_level import JointPdGains, LowLevelController
 from sim.physics_tick import compiled_tick_available, run_physics_tick
 
@@ -113,3 +113,28 @@ def test_compiled_tick_needs_a_prepared_tick_long_enough(robot):
                      np.zeros((2, 4), dtype=bool))
     with pytest.raises(SimInputError, match="2 steps, 3 asked for"):
         run_physics_tick(model, data, ctl, 3, 1, RESET)
+
+
+def test_compiled_tick_stops_at_a_reset_on_the_first_step(robot):
+    rng = np.random.default_rng(7)
+    model = robot.mj_model
+    data = _state(robot, rng, model)
+    data.qvel[0] = np.nan  # MuJoCo resets the state in the first step's mj_step1
+    t0 = float(data.time)
+    got, _, (steps, _, _, last_good) = _both_ticks(robot, rng, model, data)
+    assert steps == 0 and got.unstable and got.healthy_steps == 0
+    assert got.last_good_time_s == last_good == t0
+    assert np.all(got.base_vel_sum_world_mps == 0.0)
+
+
+def test_compiled_tick_refuses_mismatched_sizes_and_references(robot):
+    ctl = LowLevelController(robot, robot.mj_model, GAINS, 80.0)
+    ctl.prepare_tick(np.zeros((2, 12)), np.zeros((2, 12)), np.zeros((2, 4, 3)),
+                     np.zeros((2, 4), dtype=bool))
+    other = mujoco.MjModel.from_xml_string("<mujoco><worldbody><body><freejoint/>"
+                                           "<geom size='0.1'/></body></worldbody></mujoco>")
+    with pytest.raises(SimConfigError, match="the sizes differ"):
+        run_physics_tick(other, mujoco.MjData(other), ctl, 1, 1, RESET)
+    with pytest.raises(SimInputError, match="one row per physics step"):
+        ctl.prepare_tick(np.zeros((20, 12)), np.zeros((1, 12)), np.zeros((1, 4, 3)),
+                         np.ones((1, 4), dtype=bool))
