@@ -91,18 +91,28 @@ class CsrPattern:
     @classmethod
     def _of_canonical_csc(cls, matrix: sp.csc_matrix) -> CsrPattern:
         """The CSR pattern of a CSC matrix without duplicates and with sorted rows: a stable
-        sort of its entries by row keeps each row's columns ascending."""
+        sort of its entries by row keeps each row's columns ascending (a counting sort, compiled
+        when numba is there: every emulator set-up reads three matrices)."""
         n_rows, n_cols = matrix.shape
-        order = np.argsort(matrix.indices, kind="stable")
-        columns = np.repeat(np.arange(n_cols, dtype=matrix.indices.dtype),
-                            np.diff(matrix.indptr))
-        counts = np.bincount(matrix.indices, minlength=n_rows)
-        indptr = np.zeros(n_rows + 1, dtype=matrix.indptr.dtype)
-        np.cumsum(counts, out=indptr[1:])
-        rows = np.repeat(np.arange(n_rows, dtype=np.int64), counts)
-        return cls(shape=matrix.shape, indptr=indptr, indices=columns[order], rows=rows,
-                   csc_indptr=matrix.indptr.copy(), csc_indices=matrix.indices.copy(),
-                   csc_to_csr=order.astype(np.int64))
+        csc_indptr = np.asarray(matrix.indptr)
+        csc_indices = np.asarray(matrix.indices)
+        if _csc_to_csr is None:  # pragma: no cover - numba is a dependency
+            order = np.argsort(csc_indices, kind="stable")
+            columns = np.repeat(np.arange(n_cols, dtype=csc_indices.dtype),
+                                np.diff(csc_indptr))[order]
+            counts = np.bincount(csc_indices, minlength=n_rows)
+            indptr = np.zeros(n_rows + 1, dtype=csc_indptr.dtype)
+            np.cumsum(counts, out=indptr[1:])
+            rows = np.repeat(np.arange(n_rows, dtype=np.int64), counts)
+        else:
+            indptr = np.zeros(n_rows + 1, dtype=csc_indptr.dtype)
+            columns = np.empty(csc_indices.shape[0], dtype=csc_indices.dtype)
+            rows = np.empty(csc_indices.shape[0], dtype=np.int64)
+            order = np.empty(csc_indices.shape[0], dtype=np.int64)
+            _csc_to_csr(csc_indptr, csc_indices, n_rows, indptr, columns, rows, order)
+        return cls(shape=matrix.shape, indptr=indptr, indices=columns, rows=rows,
+                   csc_indptr=csc_indptr.copy(), csc_indices=csc_indices.copy(),
+                   csc_to_csr=order.astype(np.int64, copy=False))
 
     @property
     def nnz(self) -> int:
@@ -151,6 +161,28 @@ class CsrPattern:
         _sparsetools.csc_matvec(self.shape[1], self.shape[0], self.indptr, self.indices,
                                 np.ascontiguousarray(data, dtype=float), y, out)
         return out
+
+
+def _csc_to_csr_py(csc_indptr, csc_indices, n_rows, indptr, columns, rows, order):
+    """Counting sort of a CSC pattern's entries by row, stable (columns ascend within a row):
+    the CSR indptr, each entry's column and row, and the CSC position of each CSR entry."""
+    for k in range(csc_indices.shape[0]):
+        indptr[csc_indices[k] + 1] += 1
+    for i in range(n_rows):
+        indptr[i + 1] += indptr[i]
+    fill = indptr[:-1].copy()
+    for j in range(csc_indptr.shape[0] - 1):
+        for k in range(csc_indptr[j], csc_indptr[j + 1]):
+            i = csc_indices[k]
+            pos = fill[i]
+            fill[i] = pos + 1
+            columns[pos] = j
+            rows[pos] = i
+            order[pos] = k
+
+
+_csc_to_csr = (None if numba is None else
+               numba.njit(cache=True, nogil=True)(_csc_to_csr_py))
 
 
 def ruiz_left_factor(pattern: CsrPattern, data: np.ndarray, iterations: int,

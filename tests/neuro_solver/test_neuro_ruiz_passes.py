@@ -86,3 +86,22 @@ def test_lava_ruiz_checks_its_inputs():
         ruiz_left_factor(pattern, data[:2], 3, "M")
     with pytest.raises(TypeError):
         ruiz_left_factor(pattern, data, 2.5, "M")
+
+
+def test_csr_pattern_of_a_csc_matrix_is_scipys_csr():
+    """The compiled counting sort against scipy's own CSC -> CSR conversion: the same indptr and
+    columns, and `data_of` lays the values out as scipy does."""
+    rng = np.random.default_rng(13)
+    for trial in range(60):
+        m, n = (int(v) for v in rng.integers(1, 50, size=2))
+        M = sp.random(m, n, density=float(rng.uniform(0.0, 0.5)), random_state=trial, format="csc")
+        if trial % 2:
+            M = sp.csc_matrix((M.data, M.indices.astype(np.int64), M.indptr.astype(np.int64)),
+                              shape=M.shape)
+        pattern = CsrPattern.of(M)
+        want = M.tocsr()
+        want.sort_indices()
+        np.testing.assert_array_equal(pattern.indptr, want.indptr)
+        np.testing.assert_array_equal(pattern.indices, want.indices)
+        np.testing.assert_array_equal(pattern.rows, np.repeat(np.arange(m), np.diff(want.indptr)))
+        np.testing.assert_array_equal(pattern.data_of(M, "M"), want.data)
