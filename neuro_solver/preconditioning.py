@@ -55,7 +55,7 @@ try:  # scipy's compiled products on bare CSR arrays: no matrix object (and its 
 except ImportError:  # pragma: no cover - private module; the public operators then
     _sparsetools = None
 
-try:  # the KKT Ruiz passes compiled (every closed-loop update runs them); NumPy without numba
+try:  # the Ruiz passes and the CSC -> CSR sort compiled (every set-up and update runs them)
     import numba
 except ImportError:  # pragma: no cover - numba is a dependency
     numba = None

@@ -36,7 +36,7 @@ from sim.held_signals import signals_deferred
 from sim.hooks import PhysicsHook, TickHook
 from sim.low_level import JointPdGains, LowLevelController
 from sim.metrics import TickSeries
-from sim.physics_tick import compiled_tick_available, load_compiled_tick, run_physics_tick
+from sim.physics_tick import PhysicsTick, compiled_tick_available, load_compiled_tick, run_physics_tick
 from sim.terrain import Scene
 
 
@@ -228,8 +228,7 @@ class ClosedLoop:
             [PushDisturbance(config.pushes, self._base_body)] if config.pushes else [])
         self.physics_hooks += list(physics_hooks)
         self.low_level = LowLevelController(robot, self.model, config.gains, config.torque_limit_nm)
-        self._reset_warning_index = [int(w) for w in STATE_RESET_WARNINGS]
-        self._reset_warnings = np.asarray(self._reset_warning_index, dtype=np.int64)
+        self._reset_warnings = np.asarray([int(w) for w in STATE_RESET_WARNINGS], dtype=np.int64)
         # the whole tick's physics in one compiled call where MuJoCo's C functions can be
         # called and no physics hook needs Python between the steps (sim.physics_tick)
         self._compiled_tick = (config.compiled_low_level and config.compiled_physics_tick
@@ -305,36 +304,33 @@ class ClosedLoop:
         forces = plan.us[k][:, ix.FORCES].reshape(n_steps, ix.N_FEET, 3)
         return q_ref, qd_ref, forces, plan.contact[k]
 
-    def _physics_step(self, refs: tuple[np.ndarray, ...], step: int) -> bool:
-        """One physics step with the NumPy reference torque law (compiled_low_level=False);
-        False when MuJoCo found the state unstable and reset it."""
-        d = self.data
-        mujoco.mj_step1(self.model, d)
-        q_ref, qd_ref, forces, stance = refs
-        self.low_level.apply(d, q_ref[step], qd_ref[step], forces[step], stance[step])
-        for hook in self.physics_hooks:
-            hook.before_physics_step(self.model, d)
-        mujoco.mj_step2(self.model, d)
-        return self._healthy()
-
-    def _physics_step_compiled(self, step: int) -> bool:
-        """One physics step of the tick prepared with `LowLevelController.prepare_tick`; False
-        when MuJoCo found the state unstable and reset it."""
+    def _physics_steps(self, refs: tuple[np.ndarray, ...], compiled_law: bool) -> PhysicsTick:
+        """The tick's physics stepped from Python (physics hooks run between the law and
+        `mj_step2`), with the law's compiled per-step path or, without `compiled_law`, the NumPy
+        reference; what `run_physics_tick` reports, the same way."""
         d, m = self.data, self.model
-        mujoco.mj_step1(m, d)
-        self.low_level.apply_step(d, step)
-        for hook in self.physics_hooks:
-            hook.before_physics_step(m, d)
-        mujoco.mj_step2(m, d)
-        return self._healthy()
-
-    def _healthy(self) -> bool:
-        """False when one of MuJoCo's state-reset warnings fired in the last step."""
-        numbers = self._warning_numbers
-        if any(numbers[i] for i in self._reset_warning_index):
-            return False
-        self._last_good_time_s = float(self.data.time)
-        return True
+        q_ref, qd_ref, forces, stance = refs
+        # views into MjData, updated in place by every step
+        qvel, base_rot_z, numbers = d.qvel, d.xmat[self._base_body, 6:9], self._warning_numbers
+        vel_sum, yaw_rate_sum, last_good_time_s = np.zeros(3), 0.0, float(d.time)
+        for step in range(self.config.steps_per_tick):
+            mujoco.mj_step1(m, d)
+            if compiled_law:
+                self.low_level.apply_step(d, step)
+            else:
+                self.low_level.apply(d, q_ref[step], qd_ref[step], forces[step], stance[step])
+            for hook in self.physics_hooks:
+                hook.before_physics_step(m, d)
+            mujoco.mj_step2(m, d)
+            if numbers[self._reset_warnings].any():  # MuJoCo found the state unstable, reset it
+                return PhysicsTick(step, True, vel_sum, yaw_rate_sum, last_good_time_s)
+            last_good_time_s = float(d.time)
+            vel_sum += qvel[0:3]
+            # world yaw rate = third row of R times omega_body (R from the step's kinematics,
+            # computed by mj_step1 at the start of the step)
+            yaw_rate_sum += float(base_rot_z @ qvel[3:6])
+        return PhysicsTick(self.config.steps_per_tick, False, vel_sum, yaw_rate_sum,
+                           last_good_time_s)
 
     # ---- the loop ----------------------------------------------------------------------------
     def step(self) -> TickRecord | None:
@@ -378,7 +374,6 @@ class ClosedLoop:
             plan=plan,
             wall_times_s={"measure": t_ctrl - t_meas, **plan.timings_s},
         )
-        vel_sum, yaw_rate_sum, n_sum = np.zeros(3), 0.0, 0
         if self._compiled_tick and d.maxuse_arena > COMPILED_TICK_ARENA_SHARE * self.model.narena:
             # MuJoCo's out-of-memory error cannot become a Python exception inside compiled code
             # (its default handler ends the process): step through the bindings from here on
@@ -389,31 +384,16 @@ class ClosedLoop:
             self.low_level.prepare_tick(*refs)
         else:
             self.low_level.check_references(*refs)
-        # views into MjData, updated in place by every step
-        qvel, base_rot_z = d.qvel, d.xmat[self._base_body, 6:9]
-        if self._compiled_tick:
-            physics = run_physics_tick(self.model, d, self.low_level, cfg.steps_per_tick,
-                                       self._base_body, self._reset_warnings)
-            vel_sum, yaw_rate_sum = physics.base_vel_sum_world_mps, physics.yaw_rate_sum_radps
-            n_sum = physics.healthy_steps
-            if physics.healthy_steps:
-                self._last_good_time_s = physics.last_good_time_s
-            if physics.unstable:
-                outcome.simulation_unstable, outcome.status = True, "simulation_unstable"
-                outcome.unstable_time_s = self._last_good_time_s
-        for step in range(0 if self._compiled_tick else cfg.steps_per_tick):
-            healthy = (self._physics_step_compiled(step) if compiled
-                       else self._physics_step(refs, step))
-            if not healthy:
-                outcome.simulation_unstable, outcome.status = True, "simulation_unstable"
-                outcome.unstable_time_s = self._last_good_time_s
-                break
-            vel_sum += qvel[0:3]
-            # world yaw rate = third row of R times omega_body (R from the step's kinematics,
-            # computed by mj_step1 at the start of the step)
-            yaw_rate_sum += float(base_rot_z @ qvel[3:6])
-            n_sum += 1
-        self._vel_sum, self._yaw_rate_sum, self._n_sum = vel_sum, yaw_rate_sum, n_sum
+        physics = (run_physics_tick(self.model, d, self.low_level, cfg.steps_per_tick,
+                                    self._base_body, self._reset_warnings)
+                   if self._compiled_tick else self._physics_steps(refs, compiled))
+        if physics.healthy_steps:
+            self._last_good_time_s = physics.last_good_time_s
+        if physics.unstable:
+            outcome.simulation_unstable, outcome.status = True, "simulation_unstable"
+            outcome.unstable_time_s = self._last_good_time_s
+        self._vel_sum, self._yaw_rate_sum, self._n_sum = (
+            physics.base_vel_sum_world_mps, physics.yaw_rate_sum_radps, physics.healthy_steps)
         t_hooks = time.perf_counter()
         record.wall_times_s["simulate"] = t_hooks - t_phys
         outcome.physics_wall_time_s += t_hooks - t_phys

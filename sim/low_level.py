@@ -120,6 +120,7 @@ class LowLevelController:
         self._qpos_index = np.asarray(robot.mj_qpos_index)
         self._qvel_index = np.asarray(robot.mj_qvel_index)
         self._site_ids = tuple(int(s) for s in robot.foot_site_ids)
+        self._site_ids_i32 = np.asarray(self._site_ids, dtype=np.int32)  # the C calls' type
         self._jac = np.zeros((FORCE_DIM, mj_model.nv))
         self._actuators = np.asarray(robot.actuator_for_joint)
         self._gear = mj_model.actuator_gear[self._actuators, 0].copy()
@@ -191,7 +192,7 @@ class LowLevelController:
             raise SimInputError("prepared_tick called before prepare_tick")
         q_ref, qd_ref, forces, stance, _ = self._tick
         g = self.gains
-        return (q_ref, qd_ref, forces, stance, np.asarray(self._site_ids, dtype=np.int32),
+        return (q_ref, qd_ref, forces, stance, self._site_ids_i32,
                 self._qpos_index, self._qvel_index, self._actuators, self._gear,
                 float(g.kp_nm_per_rad), float(g.kd_nms_per_rad), self.torque_limit_nm, self._jac,
                 self._jtf, self._tau)
