@@ -58,7 +58,7 @@ def _njit(function):
 # measured slower than scalar code. (A row's loop is written out where it is used: numba passes
 # the array structs to a jitted helper, even one marked for inlining, with reference counting
 # that measured 3-4x slower when called per row; helpers called once per iteration over a whole
-# matrix, `_add_runs` and `_gather_duals`, cost about 1 %.)
+# matrix, `_add_runs` and `_row_products`, cost about 1 %.)
 LONG_ROW = 16
 
 _INT32_MAX, _INT32_MIN = 2**31 - 1, -(2**31)
@@ -89,24 +89,26 @@ def _add_runs(dst, dst_start, src, src_start, length, offset, weights):
 
 
 @_njit
-def _gather_duals(acc, n, m, wd_ptr, wd_idx, wd_dat, gamma):
-    """acc_i += sum_c W_dual[i, c] gamma_c along each variable's row of W_dual, in its stored
-    (ascending column) order: the A' gamma product of both kernels when they gather. Called
-    once per iteration, so the call costs nothing measurable."""
-    for i in range(n):
-        s = acc[i]
-        p0 = wd_ptr[i]
-        p1 = wd_ptr[i + 1]
+def _row_products(out, n_rows, init, init0, ptr, row0, idx, dat, src, limit):
+    """out[r] = init[init0 + r] + sum of CSR row row0 + r of (ptr, idx, dat) times src, for
+    r < n_rows, in the row's stored order (scipy's csr_matvec order; `init` may be `out`). A
+    short row stops at its first column >= limit (entries past the block). The whole-matrix
+    passes of both kernels: Q x, the float twin's A x and, gathering, A' gamma along W_dual's
+    rows. Called a few times per iteration, so the call costs nothing measurable."""
+    for r in range(n_rows):
+        s = init[init0 + r]
+        p0 = ptr[row0 + r]
+        p1 = ptr[row0 + r + 1]
         if p1 - p0 >= LONG_ROW:
             for jj in range(p0, p1):
-                s += wd_dat[jj] * gamma[wd_idx[jj]]
+                s += dat[jj] * src[idx[jj]]
         else:
             for jj in range(p0, p1):
-                col = wd_idx[jj]
-                if col >= m:
+                col = idx[jj]
+                if col >= limit:
                     break
-                s += wd_dat[jj] * gamma[col]
-        acc[i] = s
+                s += dat[jj] * src[col]
+        out[r] = s
 
 
 @_njit
@@ -204,20 +206,7 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
             for i in range(n):
                 acc[i] = bias[i] + wx_dat[i] * x_sent[i]
         else:
-            for i in range(n):
-                s = bias[i]
-                p0 = wx_ptr[i]
-                p1 = wx_ptr[i + 1]
-                if p1 - p0 >= LONG_ROW:
-                    for jj in range(p0, p1):
-                        s += wx_dat[jj] * x_sent[wx_idx[jj]]
-                else:
-                    for jj in range(p0, p1):
-                        col = wx_idx[jj]
-                        if col >= n:
-                            break
-                        s += wx_dat[jj] * x_sent[col]
-                acc[i] = s
+            _row_products(acc, n, bias, 0, wx_ptr, 0, wx_idx, wx_dat, x_sent, n)
         # t = 2j+1, constraint neurons: e = A x - K, omega, w, gamma
         for c in range(m):
             acc_g[c] = bias[n + c]
@@ -284,7 +273,7 @@ def fixed_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                             break
                         acc[col] += wd_dat[jj - offset] * held
         else:
-            _gather_duals(acc, n, m, wd_ptr, wd_idx, wd_dat, gamma_sent)
+            _row_products(acc, n, acc, 0, wd_ptr, 0, wd_idx, wd_dat, gamma_sent, m)
         if g_narrow:
             _add_runs(acc, run_col, g32, run_row, run_len, run_off, run_wd)
         else:
@@ -383,38 +372,12 @@ def float_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
             for i in range(n):
                 acc[i] = bias[i] + wx_dat[i] * x[i]
         else:
-            for i in range(n):
-                s = bias[i]
-                p0 = wx_ptr[i]
-                p1 = wx_ptr[i + 1]
-                if p1 - p0 >= LONG_ROW:
-                    for jj in range(p0, p1):
-                        s += wx_dat[jj] * x[wx_idx[jj]]
-                else:
-                    for jj in range(p0, p1):
-                        col = wx_idx[jj]
-                        if col >= n:
-                            break
-                        s += wx_dat[jj] * x[col]
-                acc[i] = s
+            _row_products(acc, n, bias, 0, wx_ptr, 0, wx_idx, wx_dat, x, n)
         if not products:
             for c in range(m):
                 acc_g[c] = bias[n + c]
         else:
-            for c in range(m):
-                s = bias[n + c]
-                p0 = wx_ptr[n + c]
-                p1 = wx_ptr[n + c + 1]
-                if p1 - p0 >= LONG_ROW:
-                    for jj in range(p0, p1):
-                        s += wx_dat[jj] * x[wx_idx[jj]]
-                else:
-                    for jj in range(p0, p1):
-                        col = wx_idx[jj]
-                        if col >= n:
-                            break
-                        s += wx_dat[jj] * x[col]
-                acc_g[c] = s
+            _row_products(acc_g, m, bias, n, wx_ptr, n, wx_idx, wx_dat, x, n)
         b = betas[j]
         for c in range(m_eq):
             om = acc_g[c] * b
@@ -439,7 +402,7 @@ def float_iterations(j0, j1, n, m_eq, m, wx_ptr, wx_idx, wx_dat, wd_ptr, wd_idx,
                         break
                     acc[col] += wd_dat[jj - offset] * g
         else:
-            _gather_duals(acc, n, m, wd_ptr, wd_idx, wd_dat, gamma)
+            _row_products(acc, n, acc, 0, wd_ptr, 0, wd_idx, wd_dat, gamma, m)
         sent_eq = 0
         sent_in = 0
         ops = 0
