@@ -96,12 +96,18 @@ def test_an_unstable_simulation_ends_the_same_way_with_the_compiled_tick(tmp_pat
     assert ends[0] == ends[1]
 
 
-def test_the_loop_leaves_the_compiled_tick_when_mujocos_arena_fills(tmp_path, monkeypatch):
-    """Above the arena share the loop steps through the bindings (where MuJoCo's out-of-memory
-    error is an exception the run survives): then the per-step law's walk, bit for bit."""
+@pytest.mark.parametrize("cause", ["arena", "no C functions"])
+def test_the_loop_steps_from_python_when_the_compiled_tick_cannot_run(tmp_path, monkeypatch,
+                                                                      cause):
+    """Above the arena share (where MuJoCo's out-of-memory error is an exception the run survives
+    only through the bindings), or where MuJoCo's C functions cannot be called, the loop steps
+    through the bindings: then the per-step law's walk, bit for bit."""
     import sim.closed_loop as closed_loop
 
-    monkeypatch.setattr(closed_loop, "COMPILED_TICK_ARENA_SHARE", 0.0)
+    if cause == "arena":
+        monkeypatch.setattr(closed_loop, "COMPILED_TICK_ARENA_SHARE", 0.0)
+    else:
+        monkeypatch.setattr(closed_loop, "compiled_tick_available", lambda: False)
     path = PhysicsPath()
     a = walk_records(tmp_path / "a", duration_s=0.2, hooks=(path,))
     b = walk_records(tmp_path / "b", duration_s=0.2, compiled_physics_tick=False)

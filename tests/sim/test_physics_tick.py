@@ -138,3 +138,15 @@ def test_compiled_tick_refuses_mismatched_sizes_and_references(robot):
     with pytest.raises(SimInputError, match="one row per physics step"):
         ctl.prepare_tick(np.zeros((20, 12)), np.zeros((1, 12)), np.zeros((1, 4, 3)),
                          np.ones((1, 4), dtype=bool))
+
+
+def test_compiled_tick_refuses_to_run_without_mujocos_c_functions(robot, monkeypatch):
+    """Unresolved C symbols would crash the process: the call is refused with an error."""
+    import sim.physics_tick as physics_tick
+
+    monkeypatch.setattr(physics_tick, "compiled_tick_available", lambda: False)
+    ctl = LowLevelController(robot, robot.mj_model, GAINS, 80.0)
+    ctl.prepare_tick(np.zeros((1, 12)), np.zeros((1, 12)), np.zeros((1, 4, 3)),
+                     np.zeros((1, 4), dtype=bool))
+    with pytest.raises(SimConfigError, match="needs MuJoCo's C functions"):
+        run_physics_tick(robot.mj_model, mujoco.MjData(robot.mj_model), ctl, 1, 1, RESET)
