@@ -36,18 +36,25 @@ import scipy.sparse as sp
 
 from qp.exceptions import SolverError
 from qp.problem import QP
+from qp.stacking_loops import (
+    any_finite_at,
+    load_scaled_vectors,
+    residual_products,
+    same_pattern,
+    scatter_scaled,
+)
 
 MIN_SCALING = 1e-4  # Ruiz factors and cost scale clipped to [MIN_SCALING, MAX_SCALING]
 MAX_SCALING = 1e4
 
 
 def _same_pattern(a: sp.csc_matrix, b: sp.csc_matrix) -> bool:
-    return (
-        a.shape == b.shape
-        and a.nnz == b.nnz
-        and np.array_equal(a.indptr, b.indptr)
-        and np.array_equal(a.indices, b.indices)
-    )
+    return a.shape == b.shape and same_pattern(a.indptr, a.indices, b.indptr, b.indices)
+
+
+def _floats(a: np.ndarray) -> np.ndarray:
+    """A contiguous float64 view (or copy) for the compiled loops."""
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def _marker_matrix(pattern: sp.csc_matrix, offset: int) -> sp.csc_matrix:
@@ -146,7 +153,8 @@ class StackedQP:
     _scale_G: np.ndarray = None
     _q_scale: np.ndarray = None  # D
     _last_P_data: np.ndarray = None
-    _C_transposed: sp.csr_matrix = None  # C's arrays read as CSR: C' sharing C.data
+    _free: np.ndarray = None  # variables without a bound row (checked to stay unbounded)
+    _loaded_P: sp.csc_matrix = None  # the last loaded QP's P, as CSC with sorted indices
 
     @classmethod
     def from_qp(cls, qp: QP, variable_scale: np.ndarray | None = None,
@@ -294,10 +302,16 @@ class StackedQP:
                     f"(nnz {pattern.nnz} -> {mat.nnz}); call setup again"
                 )
             mats.append(mat)
-        free = np.ones(qp.n_variables, dtype=bool)
-        free[self.bounded] = False
-        if np.any(free & (np.isfinite(qp.lb) | np.isfinite(qp.ub))):
+        if self._free is None:
+            free = np.ones(qp.n_variables, dtype=bool)
+            free[self.bounded] = False
+            self._free = np.flatnonzero(free)
+        lb, ub = np.asarray(qp.lb, dtype=float), np.asarray(qp.ub, dtype=float)
+        if lb.shape != (qp.n_variables,) or ub.shape != lb.shape:
+            raise SolverError(f"QP {qp.name!r}: lb / ub must have {qp.n_variables} entries")
+        if any_finite_at(lb, ub, self._free):
             raise SolverError(f"QP {qp.name!r}: a variable gained a finite bound after setup")
+        self._loaded_P = mats[0]
         return mats[0], mats[1], mats[2]
 
     def load(self, qp: QP) -> None:
@@ -339,17 +353,11 @@ class StackedQP:
         if self.P_changed:
             self.P_upper.data[:] = P.data[self._perm_P] * self._P_scale
             self._last_P_data = P.data.copy()
-        self.C.data[self._pos_A] = A.data * self._scale_A
-        self.C.data[self._pos_G] = G.data * self._scale_G
-        m_eq, m_in = qp.n_eq, qp.n_ineq
-        e = self.row_scale
-        np.multiply(qp.b, e[:m_eq], out=self.l[:m_eq])
-        self.u[:m_eq] = self.l[:m_eq]
-        self.l[m_eq:m_eq + m_in] = -np.inf
-        np.multiply(qp.h, e[m_eq:m_eq + m_in], out=self.u[m_eq:m_eq + m_in])
-        np.multiply(qp.lb[self.bounded], e[m_eq + m_in:], out=self.l[m_eq + m_in:])
-        np.multiply(qp.ub[self.bounded], e[m_eq + m_in:], out=self.u[m_eq + m_in:])
-        np.multiply(qp.q, self._q_scale, out=self.q)
+        scatter_scaled(self.C.data, self._pos_A, _floats(A.data), self._scale_A)
+        scatter_scaled(self.C.data, self._pos_G, _floats(G.data), self._scale_G)
+        load_scaled_vectors(_floats(qp.b), _floats(qp.h), _floats(qp.lb), _floats(qp.ub),
+                            self.bounded, self.row_scale, _floats(qp.q), self._q_scale, self.l,
+                            self.u, self.q)
 
     def solution_residuals(self, x_s: np.ndarray, y_s: np.ndarray, qp: QP
                            ) -> tuple[float, float, float]:
@@ -361,10 +369,22 @@ class StackedQP:
         A'y_eq + G'y_ineq + y_bound = C'y = D^-1 C_s' y_s.
         The QP must be the one last loaded.
         """
-        if self._C_transposed is None or not np.shares_memory(self._C_transposed.data, self.C.data):
-            C = self.C  # a CSC matrix's arrays read as CSR are its transpose
-            self._C_transposed = sp.csr_matrix((C.data, C.indices, C.indptr),
-                                               shape=(C.shape[1], C.shape[0]), copy=False)
+        P = self._loaded_P if self._loaded_P is not None else self._checked_matrices(qp)[0]
+        C, n = self.C, qp.n_variables
+        x, px, cz = np.empty(n), np.empty(n), np.empty(C.shape[0])
+        primal, dual = residual_products(
+            C.data, C.indices, C.indptr, _floats(x_s), _floats(y_s), self.col_scale,
+            self.row_scale, _floats(P.data), P.indices, P.indptr, _floats(qp.q), _floats(qp.b),
+            _floats(qp.h), _floats(qp.lb), _floats(qp.ub), x, cz, px)
+        objective = float(0.5 * x @ px + qp.q @ x)
+        return float(primal), float(dual), objective
+
+    def solution_residuals_numpy(self, x_s: np.ndarray, y_s: np.ndarray, qp: QP
+                                 ) -> tuple[float, float, float]:
+        """`solution_residuals` in NumPy and scipy: the reference of the compiled loops."""
+        C = self.C  # a CSC matrix's arrays read as CSR are its transpose
+        C_transposed = sp.csr_matrix((C.data, C.indices, C.indptr), shape=(C.shape[1], C.shape[0]),
+                                     copy=False)
         m_eq, m_in = qp.n_eq, qp.n_ineq
         x = x_s * self.col_scale
         cz = (self.C @ x_s) / self.row_scale
@@ -372,7 +392,7 @@ class StackedQP:
                      float(np.max(cz[m_eq:m_eq + m_in] - qp.h, initial=0.0)),
                      float(np.max(qp.lb - x, initial=0.0)), float(np.max(x - qp.ub, initial=0.0)))
         px = qp.P @ x
-        r = px + qp.q + (self._C_transposed @ y_s) / self.col_scale
+        r = px + qp.q + (C_transposed @ y_s) / self.col_scale
         objective = float(0.5 * x @ px + qp.q @ x)
         return primal, float(np.max(np.abs(r), initial=0.0)), objective
 

@@ -1,0 +1,133 @@
+"""The stacked arrays' per-update and per-solve loops, compiled (numba).
+
+A closed-loop tick loads one QP into the stacked arrays and reads one solution back; in NumPy and
+scipy each is a dozen calls on arrays of a few thousand entries, where the calls' own overhead is
+most of the time. These loops do the same arithmetic in the same order (products, quotients and
+sums of the same operands, matrix-vector products walking the entries as scipy's do), so their
+results are bit for bit those of the NumPy expressions they replace; `qp.stacking` keeps the
+expressions where it needs them (the reference for the tests, the per-load scaling path).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def same_pattern(indptr_a: np.ndarray, indices_a: np.ndarray, indptr_b: np.ndarray,
+                 indices_b: np.ndarray) -> bool:
+    """True if two compressed matrices store the same entries (equal index arrays)."""
+    if indptr_a.shape[0] != indptr_b.shape[0] or indices_a.shape[0] != indices_b.shape[0]:
+        return False
+    for i in range(indptr_a.shape[0]):
+        if indptr_a[i] != indptr_b[i]:
+            return False
+    for i in range(indices_a.shape[0]):
+        if indices_a[i] != indices_b[i]:
+            return False
+    return True
+
+
+@numba.njit(cache=True)
+def any_finite_at(lb: np.ndarray, ub: np.ndarray, index: np.ndarray) -> bool:
+    """True if any variable in `index` has a finite lower or upper bound."""
+    for i in index:
+        if math.isfinite(lb[i]) or math.isfinite(ub[i]):
+            return True
+    return False
+
+
+@numba.njit(cache=True)
+def scatter_scaled(dest: np.ndarray, positions: np.ndarray, values: np.ndarray,
+                   scales: np.ndarray) -> None:
+    """dest[positions] = values * scales."""
+    for k in range(positions.shape[0]):
+        dest[positions[k]] = values[k] * scales[k]
+
+
+@numba.njit(cache=True)
+def load_scaled_vectors(b: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+                        bounded: np.ndarray, row_scale: np.ndarray, q: np.ndarray,
+                        q_scale: np.ndarray, l_out: np.ndarray, u_out: np.ndarray,
+                        q_out: np.ndarray) -> None:
+    """The scaled two-sided rows of [A; G; I_bounded] and the scaled cost vector:
+    l = E [b; -inf; lb_bounded], u = E [b; h; ub_bounded], q_s = D q."""
+    m_eq, m_in = b.shape[0], h.shape[0]
+    for i in range(m_eq):
+        v = b[i] * row_scale[i]
+        l_out[i] = v
+        u_out[i] = v
+    for i in range(m_in):
+        r = m_eq + i
+        l_out[r] = -np.inf
+        u_out[r] = h[i] * row_scale[r]
+    for k in range(bounded.shape[0]):
+        r = m_eq + m_in + k
+        j = bounded[k]
+        l_out[r] = lb[j] * row_scale[r]
+        u_out[r] = ub[j] * row_scale[r]
+    for j in range(q.shape[0]):
+        q_out[j] = q[j] * q_scale[j]
+
+
+@numba.njit(cache=True)
+def _csc_matvec(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, x: np.ndarray,
+                out: np.ndarray) -> None:
+    """out = M x for a CSC matrix, walking columns and adding into rows as scipy's csc_matvec."""
+    out[:] = 0.0
+    for j in range(indptr.shape[0] - 1):
+        xj = x[j]
+        for k in range(indptr[j], indptr[j + 1]):
+            out[indices[k]] += data[k] * xj
+
+
+@numba.njit(cache=True)
+def residual_products(c_data: np.ndarray, c_indices: np.ndarray, c_indptr: np.ndarray,
+                      x_s: np.ndarray, y_s: np.ndarray, col_scale: np.ndarray,
+                      row_scale: np.ndarray, p_data: np.ndarray, p_indices: np.ndarray,
+                      p_indptr: np.ndarray, q: np.ndarray, b: np.ndarray, h: np.ndarray,
+                      lb: np.ndarray, ub: np.ndarray, x: np.ndarray, cz: np.ndarray,
+                      px: np.ndarray) -> tuple[float, float]:
+    """(primal, dual residual) in the QP's units of the solver's (x_s, y_s), as
+    `qp.stacking.StackedQP.solution_residuals` defines them; leaves x = D x_s and px = P x for the
+    objective.
+
+    A NaN anywhere makes the residual NaN (np.max's rule)."""
+    n, m = x_s.shape[0], cz.shape[0]
+    m_eq, m_in = b.shape[0], h.shape[0]
+    for j in range(n):
+        x[j] = x_s[j] * col_scale[j]
+    _csc_matvec(c_data, c_indices, c_indptr, x_s, cz)
+    primal = 0.0
+    for i in range(m):
+        cz[i] = cz[i] / row_scale[i]
+    for i in range(m_eq):
+        v = abs(cz[i] - b[i])
+        if v > primal or math.isnan(v):
+            primal = v if not math.isnan(primal) else primal
+    for i in range(m_in):
+        v = cz[m_eq + i] - h[i]
+        if v > primal or math.isnan(v):
+            primal = v if not math.isnan(primal) else primal
+    for j in range(n):
+        v = lb[j] - x[j]
+        if v > primal or math.isnan(v):
+            primal = v if not math.isnan(primal) else primal
+    for j in range(n):
+        v = x[j] - ub[j]
+        if v > primal or math.isnan(v):
+            primal = v if not math.isnan(primal) else primal
+    _csc_matvec(p_data, p_indices, p_indptr, x, px)
+    dual = 0.0
+    for j in range(n):
+        # C' y_s as scipy's csr_matvec of C's arrays read as CSR: the column's sum in index order
+        s = 0.0
+        for k in range(c_indptr[j], c_indptr[j + 1]):
+            s += c_data[k] * y_s[c_indices[k]]
+        v = abs(px[j] + q[j] + s / col_scale[j])
+        if v > dual or math.isnan(v):
+            dual = v if not math.isnan(dual) else dual
+    return primal, dual

@@ -1,0 +1,72 @@
+"""The stacked arrays' compiled loops give the NumPy / scipy expressions' values bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from qp.problem import QP
+from qp.stacking import StackedQP
+from qp.stacking_loops import same_pattern
+
+
+def _stacked(qp: QP) -> StackedQP:
+    return StackedQP.from_qp(qp, variable_scale=qp.variable_scale(), fixed_scaling=True,
+                             ruiz_iterations=10)
+
+
+def test_load_writes_the_scaled_values_of_the_numpy_formulas(stage_qps):
+    """After a load of a later QP: C's A and G entries are value x E_i D_j at their positions,
+    l, u = E [b; -inf; lb_b], E [b; h; ub_b] and q_s = D q, each computed here in NumPy."""
+    factory = stage_qps(4)
+    (qp1, _), (qp2, _) = factory.qp(), factory.qp(drift=0.05)
+    st = _stacked(qp1)
+    st.load(qp2)
+    e, d, m_eq, m_in = st.row_scale, st.col_scale, qp2.n_eq, qp2.n_ineq
+    stacked = sp.vstack([qp2.A, qp2.G, sp.eye(qp2.n_variables, format="csc")[st.bounded]],
+                        format="csc")
+    stacked.sort_indices()
+    rows = stacked.indices
+    cols = np.repeat(np.arange(qp2.n_variables), np.diff(stacked.indptr))
+    assert np.array_equal(st.C.indices, rows) and np.array_equal(st.C.indptr, stacked.indptr)
+    is_ag = rows < m_eq + m_in  # the identity rows' entries are fixed at setup: compare A, G
+    expected = stacked.data * (e[rows] * d[cols])
+    np.testing.assert_array_equal(st.C.data[is_ag], expected[is_ag])
+    np.testing.assert_array_equal(st.l, e * np.concatenate([qp2.b, np.full(m_in, -np.inf),
+                                                            qp2.lb[st.bounded]]))
+    np.testing.assert_array_equal(st.u, e * np.concatenate([qp2.b, qp2.h, qp2.ub[st.bounded]]))
+    np.testing.assert_array_equal(st.q, qp2.q * d)
+
+
+def test_residuals_equal_the_numpy_reference_bit_for_bit(stage_qps, rng):
+    factory = stage_qps(5)
+    (qp1, _), (qp2, _) = factory.qp(), factory.qp(drift=0.05)
+    st = _stacked(qp1)
+    st.load(qp2)
+    m = st.C.shape[0]
+    for scale in (1e-3, 1.0, 1e3):
+        x_s = scale * rng.standard_normal(qp2.n_variables)
+        y_s = scale * rng.standard_normal(m)
+        got = st.solution_residuals(x_s, y_s, qp2)
+        want = st.solution_residuals_numpy(x_s, y_s, qp2)
+        assert got == want
+        assert all(v > 0 for v in got[:2])
+    x_s[3] = np.nan
+    primal, dual, _ = st.solution_residuals(x_s, y_s, qp2)
+    assert np.isnan(primal) and np.isnan(dual)
+
+
+@pytest.mark.parametrize("change", ["indptr", "indices", "length"])
+def test_same_pattern_sees_any_change(change):
+    a = sp.random(30, 20, density=0.2, random_state=1, format="csc")
+    a.sort_indices()
+    indptr, indices = a.indptr.copy(), a.indices.copy()
+    assert same_pattern(a.indptr, a.indices, indptr, indices)
+    if change == "indptr":
+        indptr[5] += 1
+    elif change == "indices":
+        indices[len(indices) // 2] += 1
+    else:
+        indices = indices[:-1]
+    assert not same_pattern(a.indptr, a.indices, indptr, indices)
