@@ -30,7 +30,7 @@ import scipy.sparse as sp
 
 from mpc import centroidal_indices as ix
 from mpc.exceptions import MpcError
-from mpc.qp_pattern import check_pattern, coo_to_csc_permutation
+from mpc.qp_pattern import check_pattern, coo_to_csc_permutation, outside_entries
 from mpc.stage_layout import FOOT_VEL_ROWS, StageLayout
 from qp.problem import HORIZON_KEY, OBJECTIVE_CONSTANT_KEY, QP, VARIABLE_SCALE_KEY
 from qp.residuals import BOUND_GROUPS_KEY
@@ -126,6 +126,9 @@ class CentroidalQpBuilder:
         self._G = self._friction_matrix()
         self._P = self._cost_matrix()
         self._static_metadata = self._solver_metadata()
+        pat = self.patterns
+        self._outside = tuple(outside_entries(mask) for mask in
+                              (pat.A, pat.B, pat.foot_vel_x, pat.foot_vel_u))
 
     # ---- patterns -------------------------------------------------------------------------
     def _build_eq_pattern(self) -> None:
@@ -292,10 +295,11 @@ class CentroidalQpBuilder:
             raise MpcError(f"contact schedule has shape {contact.shape}, expected {(n, ix.N_FEET)}")
         vx = lin.foot_vel_x.reshape(n, FOOT_VEL_ROWS, NX)
         vu = lin.foot_vel_u.reshape(n, FOOT_VEL_ROWS, NU)
-        check_pattern("dynamics A", lin.A, self.patterns.A)
-        check_pattern("dynamics B", lin.B, self.patterns.B)
-        check_pattern("foot velocity Jacobian (x)", vx, self.patterns.foot_vel_x)
-        check_pattern("foot velocity Jacobian (u)", vu, self.patterns.foot_vel_u)
+        pat, outside = self.patterns, self._outside
+        check_pattern("dynamics A", lin.A, pat.A, outside[0])
+        check_pattern("dynamics B", lin.B, pat.B, outside[1])
+        check_pattern("foot velocity Jacobian (x)", vx, pat.foot_vel_x, outside[2])
+        check_pattern("foot velocity Jacobian (u)", vu, pat.foot_vel_u, outside[3])
 
         A = self._equality_matrix(lin, vx, vu)
 

@@ -1,8 +1,10 @@
-"""Fixed sparsity patterns for the QP builders: a COO layout decided once, and the permutation
-that puts each tick's values into CSC order with one gather."""
+"""Fixed sparsity patterns for the QP builders: a COO layout decided once, the permutation that
+puts each tick's values into CSC order with one gather, and the per-tick check that no value
+falls outside the pattern (compiled: NumPy's masked copy cost more than the rest of the check)."""
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -26,14 +28,42 @@ def coo_to_csc_permutation(rows: np.ndarray, cols: np.ndarray, shape: tuple[int,
     return pattern, perm
 
 
-def check_pattern(name: str, values: np.ndarray, mask: np.ndarray) -> None:
+def outside_entries(mask: np.ndarray) -> np.ndarray:
+    """Flat indices of the (r, c) entries outside a fixed pattern `mask`, for `check_pattern`."""
+    return np.flatnonzero(~np.asarray(mask, dtype=bool).ravel())
+
+
+@numba.njit(cache=True)
+def _nonzero_at(values: np.ndarray, outside: np.ndarray) -> bool:
+    """True if a row of `values` (blocks, r * c) is non-zero at a flat index in `outside` (a NaN
+    is not: it is the sanitiser's to catch, as NumPy's max > 0 lets it through)."""
+    for blk in range(values.shape[0]):
+        for k in outside:
+            if abs(values[blk, k]) > 0.0:
+                return True
+    return False
+
+
+def check_pattern(name: str, values: np.ndarray, mask: np.ndarray,
+                  outside: np.ndarray | None = None) -> None:
     """Raise if `values` (..., r, c) has a non-zero where the fixed (r, c) `mask` has none.
+
+    `outside`: `outside_entries(mask)`, computed once by a caller that checks every tick.
 
     Raises:
         MpcError: names the block and the size of the offending entry.
     """
-    outside = np.abs(values[..., ~mask])
-    if outside.size and outside.max() > 0.0:
-        raise MpcError(
-            f"{name} has a non-zero of size {outside.max():.3g} outside the QP's fixed sparsity "
-            "pattern; widen the pattern for this model")
+    mask = np.asarray(mask, dtype=bool)
+    if outside is None:
+        outside = outside_entries(mask)
+    values = np.asarray(values, dtype=float)
+    if values.shape[values.ndim - mask.ndim:] != mask.shape:
+        raise MpcError(f"{name} has shape {values.shape}, expected (..., {mask.shape})")
+    if not outside.size or not _nonzero_at(
+            np.ascontiguousarray(values).reshape(-1, mask.size), outside):
+        return
+    size = np.abs(values[..., ~mask]).max()
+    raise MpcError(
+        f"{name} has a non-zero of size {size:.3g} outside the QP's fixed sparsity "
+        "pattern; widen the pattern for this model")
+

@@ -1,0 +1,41 @@
+"""The per-tick pattern check: a value outside the fixed pattern is named, inside ones pass."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mpc.exceptions import MpcError
+from mpc.qp_pattern import check_pattern, outside_entries
+
+
+def _masked_max(values: np.ndarray, mask: np.ndarray) -> float:
+    """The check's rule in NumPy: the largest |value| off the mask (0 when none)."""
+    outside = np.abs(values[..., ~mask])
+    return float(outside.max()) if outside.size else 0.0
+
+
+@pytest.mark.parametrize("leading", [(), (3,), (2, 4)])
+def test_check_pattern_raises_exactly_when_a_value_leaves_the_pattern(rng, leading):
+    mask = rng.random((6, 5)) < 0.4
+    values = np.where(mask, rng.standard_normal(leading + mask.shape), 0.0)
+    check_pattern("block", values, mask)
+    check_pattern("block", values, mask, outside_entries(mask))
+    r, c = np.argwhere(~mask)[-1]
+    values[(...,) + (r, c)] = -2.5e-3
+    assert _masked_max(values, mask) > 0
+    with pytest.raises(MpcError, match="block has a non-zero of size 0.0025 outside"):
+        check_pattern("block", values, mask, outside_entries(mask))
+
+
+def test_check_pattern_lets_nan_through_as_numpys_max_did(rng):
+    """A NaN off the pattern is not > 0: the controller's sanitiser, not this check, handles it."""
+    mask = np.eye(4, dtype=bool)
+    values = np.eye(4)
+    values[0, 3] = np.nan
+    check_pattern("block", values, mask)
+
+
+def test_check_pattern_names_a_wrong_shape():
+    with pytest.raises(MpcError, match=r"block has shape \(3, 4\)"):
+        check_pattern("block", np.zeros((3, 4)), np.ones((4, 4), dtype=bool))
