@@ -40,7 +40,8 @@ from mpc.foot_projection import project_joint_velocities
 from mpc.gait import Gait, trot
 from mpc.reference import PoseAnchor, VelocityCommand, base_pose_reference
 from mpc.stage_layout import StageLayout
-from mpc.swing import SwingConfig, raibert_footholds, swing_reference
+from mpc.swing import SwingConfig, raibert_footholds
+from mpc.swing_horizon import swing_segments, swing_velocity_refs
 from mpc.terrain import (
     FlatGround,
     HeightQuery,
@@ -369,31 +370,16 @@ class MpcController:
         vel_ref = np.zeros((n_stages, ix.N_FEET, 3))
         if gait.duty_factor >= 1.0:
             return footholds, vel_ref
-        offsets = np.asarray(gait.phase_offsets)
-        t0 = max(time_s, gait.start_time_s)
-        cycle_now = np.floor((t0 - gait.start_time_s) / gait.period_s + offsets)
-        step_world = np.array([*command.velocity_world_mps(anchor.yaw_rad), 0.0]) * gait.period_s
-        total = (np.asarray(stage_times)[:, None] - gait.start_time_s) / gait.period_s + offsets
-        cycle = np.floor(total)
-        progress = (total - cycle - gait.duty_factor) / (1.0 - gait.duty_factor)
-        swinging = ~contact & (np.asarray(stage_times) >= gait.start_time_s)[:, None]
-        # Swing c cycles after the current one (long horizons hold several) lifts off from the
-        # foothold of swing c - 1; footholds advance by one commanded stride per cycle.
-        later = np.maximum(cycle - cycle_now[None, :], 0.0)[..., None]
-        p_lo = np.where(later > 0, footholds[None] + (later - 1.0) * step_world,
-                        self._liftoff_world_m[None])
-        p_td = footholds[None] + later * step_world
+        stride_world = np.array([*command.velocity_world_mps(anchor.yaw_rad), 0.0]) * gait.period_s
+        progress, swinging, later, p_lo, p_td = swing_segments(
+            stage_times, contact, time_s, gait.start_time_s, gait.period_s, gait.duty_factor,
+            gait.phase_offsets, footholds, self._liftoff_world_m, stride_world)
         # later swings land a stride (or more) further on: their height is the ground's there
-        self._onto_ground(p_td, (later[..., 0] > 0) & swinging)
-        self._onto_ground(p_lo, (later[..., 0] > 1) & swinging)
-        pos, vel = swing_reference(progress, gait.swing_duration_s, p_lo, p_td, cfg.swing,
-                                   self._swing_clearance(p_lo, p_td, swinging))
-        # Position feedback corrects drift of the plan's feet, bounded so that a stale
-        # linearisation point cannot demand a velocity the legs cannot reach.
-        feedback = cfg.swing.position_gain_per_s * (pos - foot_pos_lin)
-        norm = np.linalg.norm(feedback, axis=-1, keepdims=True)
-        feedback *= np.minimum(1.0, cfg.swing.max_feedback_speed_mps / np.maximum(norm, 1e-12))
-        vel_ref[swinging] = (vel + feedback)[swinging]
+        self._onto_ground(p_td, (later > 0) & swinging)
+        self._onto_ground(p_lo, (later > 1) & swinging)
+        vel_ref = swing_velocity_refs(progress, swinging, p_lo, p_td,
+                                      self._swing_clearance(p_lo, p_td, swinging), foot_pos_lin,
+                                      gait.swing_duration_s, cfg.swing)
         return footholds, vel_ref
 
     def _onto_ground(self, points: np.ndarray, mask: np.ndarray) -> None:
