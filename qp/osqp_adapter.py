@@ -52,7 +52,7 @@ class OsqpSettings:
         side-by-side benchmarks, `quadmpc bench solver --qp-solvers`'s osqp-baseline);
       * a fixed rho without adaptive rho: no KKT refactorisation inside a solve;
       * max_iter bounds the solve time; a capped solve is still usable by the controller
-        (30 on the hard QPs: the walk as at 50, at p99 30 iterations; docs/osqp-settings.md);
+        (25 on the hard QPs: the walk as at 30 and 50; docs/osqp-settings.md);
       * the termination test every 10 iterations (OSQP's default, 25, runs a solve that has
         converged at 15 on to 25; a test costs about as much as an iteration, so testing every
         iteration is slower again; docs/osqp-settings.md);
@@ -62,7 +62,7 @@ class OsqpSettings:
 
     eps_abs: float = 1e-3
     eps_rel: float = 1e-3
-    max_iter: int = 30
+    max_iter: int = 25
     polishing: bool = False
     warm_starting: bool = True
     adaptive_rho: bool = False

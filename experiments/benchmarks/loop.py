@@ -10,7 +10,7 @@ recording, whole runs alternate, which path goes first swapped every repeat. The
 medians over the repeats and the ratios baseline / current are medians of the per-repeat
 ratios. The paths differ only in how the work is done, not in the controller (`LoopPath`):
     current   the defaults: OSQP equilibrated once at setup, its termination tested every 10
-              iterations, at most 30 of them on the hard QPs, the result's residuals from the
+              iterations, at most 25 of them on the hard QPs, the result's residuals from the
               adapter's stacked matrix (`OsqpSettings.result_residuals = "stacked"`), each
               tick's equality values gathered into the fixed pattern
               (`MpcConfig.gather_qp_values`), a tick's physics steps and the joint law in one

@@ -123,8 +123,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--osqp-max-iter", type=positive_int, default=OSQP_MAX_ITER,
                         help="osqp: iteration cap")
     parser.add_argument("--osqp-closed-loop", action="store_true",
-                        help="osqp: the control loop's settings instead (eps 1e-3, 30 iterations, "
-                             "fixed rho; what walk and compare run)")
+                        help="osqp: the control loop's settings instead (eps 1e-3, 25 "
+                             "iterations on the hard QPs, fixed rho; what walk and compare run)")
     parser.add_argument("--out", type=Path, help="write SOLUTION.npz (x, status, iterations, "
                         "counters), exactly at this path")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")

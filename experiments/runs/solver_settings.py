@@ -14,10 +14,10 @@ from typing import Any
 # equality-only chip-native QPs rho = 1 converges in p50 25 / p99 50 iterations where 0.003
 # needs p50 1550 (docs/chip-native-formulation.md).
 OSQP_RHO = {"hard": 0.003, "chip_native": 1.0}
-# OSQP's iteration cap per formulation: 30 on the hard QPs walks the default trot as 50 did, with
-# the p99 solve at 30 iterations (docs/osqp-settings.md); the chip-native QPs keep the 50 they
-# were measured with (docs/chip-native-formulation.md).
-OSQP_MAX_ITER = {"hard": 30, "chip_native": 50}
+# OSQP's iteration cap per formulation: 25 on the hard QPs walks the default trot and the built-in
+# scenarios as 30 and 50 did, with the p99 solve at 25 iterations (docs/osqp-settings.md); the
+# chip-native QPs keep the 50 they were measured with (docs/chip-native-formulation.md).
+OSQP_MAX_ITER = {"hard": 25, "chip_native": 50}
 
 
 def osqp_settings(eps: float | None = None, max_iter: int | None = None,

@@ -48,10 +48,10 @@ def test_paths_differ_only_in_how_the_work_is_done():
     assert current.gather_qp_values and not baseline.gather_qp_values
     cur, base = current.solver_settings, baseline.solver_settings
     assert (cur.check_termination, base.check_termination) == (10, 25)
-    assert (cur.max_iter, base.max_iter) == (30, 50)
+    assert (cur.max_iter, base.max_iter) == (25, 50)
     assert (cur.result_residuals, base.result_residuals) == ("stacked", "qp")
     assert cur.equilibration == base.equilibration == "setup"
-    assert replace(base, check_termination=10, max_iter=30, result_residuals="stacked") == cur
+    assert replace(base, check_termination=10, max_iter=25, result_residuals="stacked") == cur
     with pytest.raises(ValueError, match="path 'fast'"):
         path_settings("fast", "osqp", "hard")
     assert np.isfinite(cur.rho)
