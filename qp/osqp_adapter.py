@@ -34,6 +34,19 @@ OSQP_DEFAULT_SIGMA = 1e-6  # OSQP's default sigma, which the settings leave at O
 # OSQP picks the first installed of its cuda, mkl and builtin algebras; naming builtin (QDLDL)
 # keeps the solver the settings were measured with (docs/osqp-settings.md) if another is installed
 OSQP_ALGEBRA = "builtin"
+# What the adapter calls on the workspace object behind osqp's Python wrapper (osqp 1.x): the
+# wrapper's update clips the bounds after two constant lookups and its solve copies every info
+# field into a namespace (~70 us a tick, measured beside OSQP's own ~4 ms); without these the
+# adapter uses the wrapper.
+_EXTENSION_CALLS = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
+
+
+def _workspace_extension(solver: osqp.OSQP) -> object | None:
+    """The extension workspace inside an `osqp.OSQP`, or None if it lacks the calls used."""
+    ext = getattr(solver, "_solver", None)
+    if ext is None or not all(hasattr(ext, name) for name in _EXTENSION_CALLS):
+        return None
+    return ext
 
 
 @dataclass(frozen=True)
@@ -115,6 +128,8 @@ class OsqpSolver:
         self._stacked: StackedQP | None = None
         self._qp: QP | None = None
         self._setup_time_s = 0.0
+        self._ext: object | None = None  # the workspace's extension object (see _EXTENSION_CALLS)
+        self._infinity = 0.0  # OSQP_INFTY: the wrapper clips the bounds to it, so does the adapter
 
     def _osqp_kwargs(self) -> dict:
         s = asdict(self.settings)
@@ -152,6 +167,8 @@ class OsqpSolver:
         except (ValueError, osqp.OSQPException) as exc:
             raise SolverError(f"OSQP setup failed on QP {qp.name!r}: {exc}") from exc
         self._qp = qp
+        self._ext = _workspace_extension(self._solver)
+        self._infinity = float(self._solver.constant("OSQP_INFTY"))
         self._setup_time_s = time.perf_counter() - t0
 
     def update(self, qp: QP) -> None:
@@ -160,10 +177,16 @@ class OsqpSolver:
             return
         self._stacked.load(qp)
         st = self._stacked
-        if st.P_changed:
-            self._solver.update(q=st.q, l=st.l, u=st.u, Px=st.P_upper.data, Ax=st.C.data)
-        else:  # the scaled P is unchanged: one refactorisation for the new A
-            self._solver.update(q=st.q, l=st.l, u=st.u, Ax=st.C.data)
+        px = st.P_upper.data if st.P_changed else None  # unchanged: one refactorisation for A
+        if self._ext is None:
+            if px is None:
+                self._solver.update(q=st.q, l=st.l, u=st.u, Ax=st.C.data)
+            else:
+                self._solver.update(q=st.q, l=st.l, u=st.u, Px=px, Ax=st.C.data)
+        else:  # what the wrapper's update calls, with its clipping of the bounds
+            inf = self._infinity
+            self._ext.update_data_vec(q=st.q, l=np.maximum(st.l, -inf), u=np.minimum(st.u, inf))
+            self._ext.update_data_mat(P_x=px, P_i=None, A_x=st.C.data, A_i=None)
         self._qp = qp
 
     def warm_start(self, x: np.ndarray, y_eq: np.ndarray | None = None,
@@ -194,21 +217,27 @@ class OsqpSolver:
         qp = self._qp
         t0 = time.perf_counter()
         try:
-            res = self._solver.solve(raise_error=False)
+            if self._ext is None:
+                res = self._solver.solve(raise_error=False)
+                info, x_raw, y_raw = res.info, res.x, res.y
+            else:
+                self._ext.solve()
+                info, solution = self._ext.info, self._ext.solution
+                x_raw, y_raw = solution.x, solution.y
         except Exception as exc:  # the backend failing is data for the loop, not a crash
             return failed_result(qp, f"OSQP raised: {exc}", time.perf_counter() - t0)
         wall_s = time.perf_counter() - t0
-        status = _STATUS.get(osqp.SolverStatus(res.info.status_val), SolveStatus.FAILED)
-        x_s = np.array(res.x, dtype=float)
+        status = _STATUS.get(osqp.SolverStatus(info.status_val), SolveStatus.FAILED)
+        x_s = np.array(x_raw, dtype=float)
         x = self._stacked.x_from_solver(x_s)
         if not np.all(np.isfinite(x)) or status in (SolveStatus.PRIMAL_INFEASIBLE,
                                                    SolveStatus.DUAL_INFEASIBLE):
             return SolverResult(
-                x=np.full(qp.n_variables, np.nan), status=status, iterations=int(res.info.iter),
+                x=np.full(qp.n_variables, np.nan), status=status, iterations=int(info.iter),
                 solve_time_s=wall_s, primal_residual=float("nan"), dual_residual=float("nan"),
-                objective=float("nan"), extras={"osqp_status": res.info.status},
+                objective=float("nan"), extras={"osqp_status": info.status},
             )
-        y_s = np.array(res.y, dtype=float)
+        y_s = np.array(y_raw, dtype=float)
         y = self._stacked.y_from_solver(y_s)
         y_eq, y_ineq, y_bound = self._stacked.split_duals(y, qp)
         if self.settings.result_residuals == "stacked":
@@ -220,13 +249,13 @@ class OsqpSolver:
         return SolverResult(
             x=x,
             status=status,
-            iterations=int(res.info.iter),
+            iterations=int(info.iter),
             solve_time_s=wall_s,
             primal_residual=primal,
             dual_residual=dual,
             objective=objective,
             y_eq=y_eq,
             y_ineq=y_ineq,
-            extras={"osqp_status": res.info.status, "osqp_solve_time_s": res.info.solve_time,
+            extras={"osqp_status": info.status, "osqp_solve_time_s": info.solve_time,
                     "setup_time_s": self._setup_time_s, "y_stacked": y, "y_bound": y_bound},
         )

@@ -286,3 +286,34 @@ def test_workspace_uses_the_builtin_algebra_whatever_else_is_installed(stage_qps
     solver.setup(qp)
     assert made == ["builtin"]
     assert solver.solve().status.usable
+
+
+def test_workspace_calls_give_the_wrappers_results(stage_qps, monkeypatch):
+    """The adapter calls the extension workspace behind osqp's wrapper (installed osqp 1.x); a
+    chain of updates and warm-started solves gives the same iterates bit for bit as through the
+    wrapper's own update and solve."""
+    import qp.osqp_adapter as adapter
+
+    factory = stage_qps(4)
+    chain = [factory.qp(drift=0.03 * k)[0] for k in range(4)]
+    settings = OsqpSettings(max_iter=40)
+
+    def run() -> tuple:
+        s = OsqpSolver(settings)
+        s.setup(chain[0])
+        out = [s.solve()]
+        for qp in chain[1:]:
+            s.update(qp)
+            s.warm_start(out[-1].x)
+            out.append(s.solve())
+        return s, out
+
+    fast, results = run()
+    assert fast._ext is not None  # the installed osqp has the calls: the fast path ran
+    monkeypatch.setattr(adapter, "_workspace_extension", lambda solver: None)
+    wrapped, reference = run()
+    assert wrapped._ext is None
+    for got, want in zip(results, reference):
+        assert got.status is want.status and got.iterations == want.iterations
+        np.testing.assert_array_equal(got.x, want.x)
+        np.testing.assert_array_equal(got.extras["y_stacked"], want.extras["y_stacked"])
