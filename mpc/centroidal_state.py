@@ -90,7 +90,7 @@ def _check(name: str, arr: np.ndarray, size: int) -> np.ndarray:
 
 def state_from_mujoco(
     robot: Robot, qpos: np.ndarray, qvel: np.ndarray, yaw_hint: float | None = None,
-    pin_data: pin.Data | None = None,
+    pin_data: pin.Data | None = None, euler_zyx: np.ndarray | None = None,
 ) -> np.ndarray:
     """The centroidal state x (24,) of a MuJoCo state.
 
@@ -101,6 +101,8 @@ def state_from_mujoco(
         yaw_hint: previous yaw [rad]; the returned yaw is unwrapped to within pi of it.
         pin_data: a scratch `robot.pin_model.createData()` to reuse (a fresh one costs more than
             the rest of the call); overwritten, and the state does not depend on what it held.
+        euler_zyx: `euler_zyx_from_quat_wxyz(qpos[3:7])` when the caller has it already (the loop
+            computes it for its fall check); not checked against qpos.
 
     Raises:
         CentroidalModelError: wrong shapes or a degenerate quaternion.
@@ -114,7 +116,10 @@ def state_from_mujoco(
     x[MOMENTUM_LIN] = data.hg.linear / robot.total_mass_kg
     x[MOMENTUM_ANG] = data.hg.angular / robot.total_mass_kg
     x[BASE_POS] = qpos[0:3]
-    euler = euler_zyx_from_quat_wxyz(qpos[3:7])
+    euler = (euler_zyx_from_quat_wxyz(qpos[3:7]) if euler_zyx is None
+             else np.array(euler_zyx, dtype=float))
+    if euler.shape != (3,):
+        raise CentroidalModelError(f"euler_zyx has shape {euler.shape}, expected (3,)")
     if yaw_hint is not None:
         euler[0] = unwrap_yaw(euler[0], yaw_hint)
     x[EULER_ZYX] = euler

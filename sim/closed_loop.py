@@ -201,7 +201,9 @@ class ClosedLoop:
     Args:
         robot: the loaded robot.
         controller: the MPC controller.
-        state_from_mujoco: (robot, qpos, qvel, yaw_hint) -> the controller's state x.
+        state_from_mujoco: (robot, qpos, qvel, yaw_hint, euler_zyx) -> the controller's state x
+            (`mpc.centroidal_state.state_from_mujoco`; euler_zyx: the quaternion's angles, which
+            the loop has already computed).
         config: loop settings; its pushes become a `PushDisturbance` physics hook.
         command_profile: the velocity command over time.
         hooks: tick hooks (recording, progress, shadow solves, capture).
@@ -342,15 +344,15 @@ class ClosedLoop:
         cfg, d, outcome = self.config, self.data, self.outcome
         if self.done:
             return None
-        rot = rotation_from_quat_wxyz(d.qpos[3:7])
-        yaw, pitch, roll = (float(a) for a in euler_zyx_from_quat_wxyz(d.qpos[3:7]))
+        euler = euler_zyx_from_quat_wxyz(d.qpos[3:7])
+        yaw, pitch, roll = (float(a) for a in euler)
         if self._fallen(pitch, roll):
             outcome.fell, outcome.fall_time_s, outcome.status = True, float(d.time), "fell"
             return None
         self._yaw_unwrapped += (yaw - self._yaw_unwrapped + math.pi) % (2 * math.pi) - math.pi
         t_meas = time.perf_counter()
         x = self.state_from_mujoco(self.robot, d.qpos.copy(), d.qvel.copy(),
-                                   yaw_hint=self._yaw_unwrapped)
+                                   yaw_hint=self._yaw_unwrapped, euler_zyx=euler)
         foot_pos = d.site_xpos[list(self.robot.foot_site_ids)].copy()
         forces, in_contact = foot_contact_forces(self.model, d, self._foot_body_ids)
         slip = foot_slip_speeds(self.model, d, self._foot_body_ids, self.robot.foot_site_ids)
@@ -364,7 +366,7 @@ class ClosedLoop:
             vel_mean, yaw_rate_mean = self._vel_sum / self._n_sum, self._yaw_rate_sum / self._n_sum
         else:
             vel_mean = d.qvel[0:3].copy()
-            yaw_rate_mean = float((rot @ d.qvel[3:6])[2])
+            yaw_rate_mean = float((rotation_from_quat_wxyz(d.qpos[3:7]) @ d.qvel[3:6])[2])
         record = TickRecord(
             tick=self._tick, time_s=float(d.time), command=command,
             base_pos_world_m=d.qpos[0:3].copy(), base_vel_world_mps=vel_mean,

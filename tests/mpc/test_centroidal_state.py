@@ -180,3 +180,19 @@ def test_wrong_shapes_raise(centroidal_robot: Robot) -> None:
 
 def test_euler_slice_is_yaw_pitch_roll() -> None:
     assert EULER_ZYX.start == YAW
+
+
+def test_given_euler_angles_give_the_same_state(centroidal_robot: Robot,
+                                                rng: np.random.Generator) -> None:
+    """The loop hands over the angles it computed for its fall check: the state is the one the
+    function computes from the quaternion itself, bit for bit; a wrong shape is an error."""
+    for _ in range(20):
+        qpos, qvel = _random_state(centroidal_robot, rng)
+        hint = rng.uniform(-10.0, 10.0)
+        euler = euler_zyx_from_quat_wxyz(qpos[3:7])
+        np.testing.assert_array_equal(
+            state_from_mujoco(centroidal_robot, qpos, qvel, hint, euler_zyx=euler),
+            state_from_mujoco(centroidal_robot, qpos, qvel, hint))
+        np.testing.assert_array_equal(euler, euler_zyx_from_quat_wxyz(qpos[3:7]))  # not changed
+    with pytest.raises(CentroidalModelError, match=r"euler_zyx has shape \(2,\)"):
+        state_from_mujoco(centroidal_robot, qpos, qvel, euler_zyx=np.zeros(2))
