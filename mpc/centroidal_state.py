@@ -50,12 +50,19 @@ def euler_zyx_from_quat_wxyz(quat_wxyz: np.ndarray) -> np.ndarray:
         CentroidalModelError: the quaternion is not 4 finite numbers with non-zero norm.
     """
     quat = np.asarray(quat_wxyz, dtype=float)
-    if quat.shape != (4,) or not np.isfinite(quat).all() or np.linalg.norm(quat) == 0.0:
+    if quat.shape != (4,) or not np.isfinite(quat).all():
         raise CentroidalModelError(f"quaternion {quat} is not a finite, non-zero 4-vector")
-    rot = rotation_from_quat_wxyz(quat)
-    yaw = np.arctan2(rot[1, 0], rot[0, 0])
-    pitch = np.arcsin(np.clip(-rot[2, 0], -1.0, 1.0))
-    roll = np.arctan2(rot[2, 1], rot[2, 2])
+    norm = np.linalg.norm(quat)
+    if norm == 0.0:
+        raise CentroidalModelError(f"quaternion {quat} is not a finite, non-zero 4-vector")
+    # the five entries of `rotation_from_quat_wxyz`'s matrix the angles need, with its
+    # expressions, on floats (NumPy's per-scalar overhead was most of this function's time)
+    w, x, y, z = (quat / norm).tolist()
+    r00, r10, r20 = 1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)
+    r21, r22 = 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    yaw = np.arctan2(r10, r00)
+    pitch = np.arcsin(min(max(-r20, -1.0), 1.0))
+    roll = np.arctan2(r21, r22)
     return np.array([yaw, pitch, roll])
 
 

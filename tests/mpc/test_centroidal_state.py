@@ -196,3 +196,18 @@ def test_given_euler_angles_give_the_same_state(centroidal_robot: Robot,
         np.testing.assert_array_equal(euler, euler_zyx_from_quat_wxyz(qpos[3:7]))  # not changed
     with pytest.raises(CentroidalModelError, match=r"euler_zyx has shape \(2,\)"):
         state_from_mujoco(centroidal_robot, qpos, qvel, euler_zyx=np.zeros(2))
+
+
+def test_euler_angles_are_those_of_the_rotation_matrix_bit_for_bit(rng: np.random.Generator
+                                                                   ) -> None:
+    """The angles come from five entries of `rotation_from_quat_wxyz`'s matrix computed on
+    floats: the same values as reading them off the matrix, at random and singular attitudes."""
+    from robots.conventions import rotation_from_quat_wxyz
+
+    quats = rng.standard_normal((2000, 4)) * rng.uniform(0.1, 10.0, (2000, 1))
+    quats[:3] = [[1.0, 0.0, 0.0, 0.0], [0.5**0.5, 0.0, 0.5**0.5, 0.0], [0.5, 0.5, 0.5, -0.5]]
+    for quat in quats:
+        rot = rotation_from_quat_wxyz(quat)
+        expected = [np.arctan2(rot[1, 0], rot[0, 0]), np.arcsin(np.clip(-rot[2, 0], -1.0, 1.0)),
+                    np.arctan2(rot[2, 1], rot[2, 2])]
+        np.testing.assert_array_equal(euler_zyx_from_quat_wxyz(quat), expected)
