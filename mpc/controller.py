@@ -38,6 +38,7 @@ from mpc.discretization import discretize
 from mpc.exceptions import MpcError
 from mpc.foot_projection import project_joint_velocities
 from mpc.gait import Gait, trot
+from mpc.linearization_point import clip_to_domain, resampled_plan
 from mpc.reference import PoseAnchor, VelocityCommand, base_pose_reference
 from mpc.stage_layout import StageLayout
 from mpc.swing import SwingConfig, raibert_footholds
@@ -310,12 +311,7 @@ class MpcController:
             us = self._nominal_inputs(contact)
             return xs, us
         prev = self._prev
-        rel = (time_s - prev.time_s) / prev.stage_dt_s + np.arange(n + 1) * dt / prev.stage_dt_s
-        rel = np.clip(rel, 0.0, len(prev.us))
-        k = np.minimum(np.floor(rel).astype(int), len(prev.us) - 1)
-        frac = (rel - k)[:, None]
-        xs = (1.0 - frac) * prev.xs[k] + frac * prev.xs[k + 1]
-        us = prev.us[np.minimum(np.round(rel[:-1]).astype(int), len(prev.us) - 1)]
+        xs, us = resampled_plan(prev.time_s, prev.stage_dt_s, prev.xs, prev.us, time_s, n, dt)
         xs[0] = x_measured
         return self._sanitize(xs, us, x_measured, contact)
 
@@ -331,13 +327,8 @@ class MpcController:
             xs[bad] = x_measured
             nominal_u = self._nominal_inputs(contact)
             us[bad[:-1]] = nominal_u[bad[:-1]]
-        lo = x_measured - LINEARIZATION_STATE_RANGE
-        hi = x_measured + LINEARIZATION_STATE_RANGE
-        xs[:] = np.clip(xs, lo, hi)
-        xs[:, [ix.PITCH, ix.ROLL]] = np.clip(xs[:, [ix.PITCH, ix.ROLL]], -MAX_TILT_LIN_RAD,
-                                             MAX_TILT_LIN_RAD)
-        us[:, ix.FORCES] = np.clip(us[:, ix.FORCES], -self.config.max_normal_force_n,
-                                   self.config.max_normal_force_n)
+        clip_to_domain(xs, us, x_measured, LINEARIZATION_STATE_RANGE, [ix.PITCH, ix.ROLL],
+                       MAX_TILT_LIN_RAD, ix.FORCES, self.config.max_normal_force_n)
         return xs, us
 
     def _footholds_and_swing_refs(self, time_s, x_measured, foot_pos_meas, command, stage_times,
