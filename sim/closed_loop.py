@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import mujoco
+import numba
 import numpy as np
 
 from mpc import centroidal_indices as ix
@@ -38,6 +39,27 @@ from sim.low_level import JointPdGains, LowLevelController
 from sim.metrics import TickSeries
 from sim.physics_tick import PhysicsTick, compiled_tick_available, load_compiled_tick, run_physics_tick
 from sim.terrain import Scene
+
+
+@numba.njit(cache=True)
+def _step_references(t0_s, dt_s, plan_time_s, stage_dt_s, xs, us, contact, joints_start,
+                     joint_vel_start, forces_start, q_ref, qd_ref, forces, stance):
+    """`ClosedLoop._tick_references_numpy`'s arithmetic per physics step, in its order."""
+    n_stages = us.shape[0]
+    n_joints, n_feet = q_ref.shape[1], stance.shape[1]
+    for i in range(q_ref.shape[0]):
+        rel = ((t0_s + i * dt_s) - plan_time_s) / stage_dt_s
+        k = min(max(int(np.floor(rel)), 0), n_stages - 1)
+        frac = rel - k
+        frac = 0.0 if frac < 0.0 else (1.0 if frac > 1.0 else frac)  # finite times: np.clip
+        for j in range(n_joints):
+            q_ref[i, j] = ((1.0 - frac) * xs[k, joints_start + j]
+                           + frac * xs[k + 1, joints_start + j])
+            qd_ref[i, j] = us[k, joint_vel_start + j]
+        for f in range(n_feet):
+            stance[i, f] = contact[k, f]
+            for a in range(3):
+                forces[i, f, a] = us[k, forces_start + 3 * f + a]
 
 
 @dataclass(frozen=True)
@@ -295,8 +317,22 @@ class ClosedLoop:
     # ---- low-level control -------------------------------------------------------------------
     def _tick_references(self, plan: Plan, t0_s: float, n_steps: int) -> tuple[np.ndarray, ...]:
         """Per physics step of this tick: joint angle and velocity references, planned forces
-        and stance flags, all vectorised once per tick (angles interpolated between stages,
-        velocities and forces held per stage)."""
+        and stance flags (angles interpolated between stages, velocities and forces held per
+        stage), in one compiled call; `_tick_references_numpy` is the tested reference."""
+        xs, us = np.ascontiguousarray(plan.xs, float), np.ascontiguousarray(plan.us, float)
+        q_ref = np.empty((n_steps, ix.N_JOINTS))
+        qd_ref = np.empty((n_steps, ix.N_JOINTS))
+        forces = np.empty((n_steps, ix.N_FEET, 3))
+        stance = np.empty((n_steps, ix.N_FEET), dtype=bool)
+        _step_references(float(t0_s), float(self.config.physics_dt_s), float(plan.time_s),
+                         float(plan.stage_dt_s), xs, us, np.ascontiguousarray(plan.contact, bool),
+                         ix.JOINTS.start, ix.JOINT_VEL.start, ix.FORCES.start, q_ref, qd_ref,
+                         forces, stance)
+        return q_ref, qd_ref, forces, stance
+
+    def _tick_references_numpy(self, plan: Plan, t0_s: float, n_steps: int
+                               ) -> tuple[np.ndarray, ...]:
+        """`_tick_references` in NumPy, vectorised over the tick's steps."""
         times = t0_s + np.arange(n_steps) * self.config.physics_dt_s
         rel = (times - plan.time_s) / plan.stage_dt_s
         k = np.clip(np.floor(rel).astype(int), 0, len(plan.us) - 1)

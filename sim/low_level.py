@@ -175,10 +175,9 @@ class LowLevelController:
             raise SimInputError("prepare_tick needs one row per physics step in every array, got "
                                 + ", ".join(f"{k} {v}" for k, v in steps.items()))
         stance = np.ascontiguousarray(stance)
-        feet = [[foot for foot, on in enumerate(row) if on] for row in stance.tolist()]
         self._tick = (np.ascontiguousarray(q_ref_rad, dtype=float),
                       np.ascontiguousarray(qd_ref_radps, dtype=float),
-                      np.ascontiguousarray(forces_world_n, dtype=float), stance, feet)
+                      np.ascontiguousarray(forces_world_n, dtype=float), stance, None)
 
     def prepared_tick(self) -> tuple:
         """The prepared tick's references and the law's constants, for the compiled physics tick
@@ -218,6 +217,10 @@ class LowLevelController:
         if self._tick is None:
             raise SimInputError("apply_step called before prepare_tick")
         q_ref, qd_ref, forces, stance, feet = self._tick
+        if feet is None:  # the stance feet per step, listed at the tick's first step (the
+            # compiled physics tick, which does not need them, never pays for them)
+            feet = [[foot for foot, on in enumerate(row) if on] for row in stance.tolist()]
+            self._tick = (q_ref, qd_ref, forces, stance, feet)
         jac, qvel_index, jtf = self._jac, self._qvel_index, self._jtf
         for foot in feet[step]:
             mujoco.mj_jacSite(self.model, data, jac, None, self._site_ids[foot])

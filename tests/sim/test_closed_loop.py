@@ -387,3 +387,23 @@ def test_a_stop_signal_during_the_hooks_lands_after_the_tick_is_counted():
     assert loop.outcome.status == "terminated"
     assert first.seen == [0, 1, 2, 3] and [r.tick for r in after.records] == [0, 1, 2, 3]
     assert loop.outcome.ticks == 4
+
+
+@pytest.mark.parametrize("t0_s, plan_time_s", [(1.0, 1.0), (1.013, 1.0), (1.0, 1.4), (2.0, 1.0)])
+def test_tick_references_equal_the_numpy_version_bit_for_bit(t0_s, plan_time_s):
+    """The compiled per-step references (interpolated angles, held velocities, forces and stance)
+    equal the vectorised NumPy ones, inside the plan, before it and past its end."""
+    from types import SimpleNamespace
+
+    from sim.closed_loop import ClosedLoop
+
+    rng = np.random.default_rng(5)
+    plan = SimpleNamespace(xs=rng.normal(size=(26, 24)), us=rng.normal(size=(25, 24)),
+                           contact=rng.random((25, 4)) < 0.5, time_s=plan_time_s,
+                           stage_dt_s=0.02)
+    loop = SimpleNamespace(config=SimpleNamespace(physics_dt_s=0.001))
+    got = ClosedLoop._tick_references(loop, plan, t0_s, 20)
+    want = ClosedLoop._tick_references_numpy(loop, plan, t0_s, 20)
+    for g, w in zip(got, want):
+        assert g.dtype == w.dtype and g.shape == w.shape
+        np.testing.assert_array_equal(g, w)
