@@ -41,7 +41,7 @@ from mpc.gait import Gait, trot
 from mpc.linearization_point import clip_to_domain, resampled_plan
 from mpc.reference import PoseAnchor, VelocityCommand, base_pose_reference
 from mpc.stage_layout import StageLayout
-from mpc.swing import SwingConfig, raibert_footholds
+from mpc.swing import SwingConfig
 from mpc.swing_horizon import swing_segments, swing_velocity_refs
 from mpc.terrain import (
     FlatGround,
@@ -52,6 +52,7 @@ from mpc.terrain import (
     path_clearance_m,
     place_footholds,
 )
+from mpc.touchdown_footholds import touchdown_footholds
 from mpc.warm_start import shifted_dual_warm_start
 from qp.problem import QP
 from qp.protocol import QPSolver
@@ -343,18 +344,15 @@ class MpcController:
         self._was_stance = stance_now.copy()
 
         t_td = time_s + gait.time_to_touchdown_s(time_s)  # (4,) of the current or next swing
-        base_xy, yaw, _ = base_pose_reference(anchor.position_xy_m, anchor.yaw_rad, command,
-                                              t_td - time_s)
-        c, s = np.cos(yaw), np.sin(yaw)
         off = self._nominal_foot_offsets_base
-        hips = base_xy + np.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1]], 1)
-        v_meas = x_measured[ix.MOMENTUM_LIN][:2]
         ground_now, _ = ground_under_base(x_measured[ix.BASE_POS][None, :2],
                                           np.array([x_measured[ix.YAW]]), off, self.height_query,
                                           cfg.terrain)
         base_height_m = x_measured[ix.BASE_POS][2] - ground_now[0]
-        footholds = raibert_footholds(hips, command.velocity_world_mps(yaw).T, v_meas,
-                                      gait.stance_duration_s, base_height_m, cfg.swing)
+        # Raibert steps from the hips under the reference pose at each foot's touchdown
+        footholds = touchdown_footholds(anchor.position_xy_m, anchor.yaw_rad, command,
+                                        t_td - time_s, off, x_measured[ix.MOMENTUM_LIN][:2],
+                                        gait.stance_duration_s, base_height_m, cfg.swing)
         footholds = place_footholds(footholds[:, :2], self.height_query, cfg.swing.ground_height_m,
                                     cfg.terrain)
 
