@@ -39,6 +39,7 @@ from mpc.exceptions import MpcError
 from mpc.foot_projection import project_joint_velocities
 from mpc.gait import Gait, trot
 from mpc.linearization_point import clip_to_domain, resampled_plan
+from mpc.qp_pattern import check_pattern
 from mpc.reference import PoseAnchor, VelocityCommand, base_pose_reference
 from mpc.stage_layout import StageLayout
 from mpc.swing import SwingConfig
@@ -249,6 +250,26 @@ class MpcController:
         self.failures = 0
         self.sanitized_stages = 0
         self.damped_projection_stages = 0
+        self._load_compiled()
+
+    def _load_compiled(self) -> None:
+        """Load (or compile) the per-tick compiled helpers now, on scratch arrays of the types a
+        tick passes: numba does it at the first call, which would otherwise fall into the loop's
+        first ticks (~30 ms in a fresh process)."""
+        n, feet = 2, ix.N_FEET
+        contact = np.ones((n, feet), dtype=bool)
+        points = np.zeros((n, feet, 3))
+        swing_segments(np.zeros(n), contact, 0.0, 0.0, 1.0, 0.5, np.zeros(feet),
+                       np.zeros((feet, 3)), np.zeros((feet, 3)), np.zeros(3))
+        swing_velocity_refs(np.zeros((n, feet)), contact, points, points,
+                            np.zeros((n, feet)), points, 1.0, self.config.swing)
+        touchdown_footholds(np.zeros(2), 0.0, VelocityCommand(0.0, 0.0, 0.0), np.zeros(feet),
+                            np.zeros((feet, 2)), np.zeros(2), 1.0, 0.5, self.config.swing)
+        xs, us = resampled_plan(0.0, 1.0, np.zeros((n + 1, ix.N_STATE)),
+                                np.zeros((n, ix.N_INPUT)), 0.0, n, 1.0)
+        clip_to_domain(xs, us, np.zeros(ix.N_STATE), LINEARIZATION_STATE_RANGE,
+                       [ix.PITCH, ix.ROLL], MAX_TILT_LIN_RAD, ix.FORCES, 1.0)
+        check_pattern("scratch", np.zeros((n, 2, 2)), np.eye(2, dtype=bool))
 
     # ---- construction helpers ----------------------------------------------------------------
     def _nominal_state(self, qpos_nominal: np.ndarray) -> np.ndarray:

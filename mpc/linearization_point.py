@@ -30,7 +30,7 @@ def resampled_plan_numpy(prev_time_s: float, prev_stage_dt_s: float, prev_xs: np
     return xs, us
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")  # x / 0 is inf, as in NumPy
 def _resampled_plan(prev_time_s, prev_stage_dt_s, prev_xs, prev_us, time_s, stage_dt_s, xs, us):
     n_prev = prev_us.shape[0]
     offset = (time_s - prev_time_s) / prev_stage_dt_s

@@ -66,7 +66,7 @@ def _minimum(a: float, b: float) -> float:
     return a if a <= b else b
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")  # x / 0 is inf, as in NumPy
 def _swing_segments(stage_times_s, contact, time_s, start_time_s, period_s, duty_factor,
                     offsets, footholds, liftoff, stride, progress, swinging, later, p_lo, p_td):
     n_stages, n_feet = contact.shape
@@ -127,10 +127,10 @@ def swing_velocity_refs_numpy(progress: np.ndarray, swinging: np.ndarray, p_lo: 
 
 
 # the swing profile's own cubic, compiled for one point at a time: the same expressions
-_hermite = numba.njit(cache=True)(swing_module._hermite)
+_hermite = numba.njit(cache=True, error_model="numpy")(swing_module._hermite)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")  # x / 0 is inf, as in NumPy
 def _swing_velocity_refs(s, s_cubed, swinging, p_lo, p_td, clearance, foot_pos_lin, duration_s,
                          swing_height_m, liftoff_speed_mps, touchdown_speed_mps, gain_per_s,
                          max_feedback_mps, vel_ref):

@@ -36,7 +36,7 @@ def touchdown_footholds_numpy(anchor_xy_m: np.ndarray, anchor_yaw_rad: float,
                              stance_duration_s, base_height_m, config)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")  # x / 0 is inf, as in NumPy
 def _touchdown_footholds(anchor_x, anchor_y, anchor_yaw, vx, vy, w, to_touchdown_s, off, v_meas,
                          half_stance_s, capture, max_step_m, ground_height_m, out):
     straight = abs(w) < YAW_RATE_STRAIGHT_RADPS

@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import osqp
 
+from qp import stacking_loops
 from qp.exceptions import QPFormatError, SolverError
 from qp.problem import QP
 from qp.protocol import SolverCapabilities
@@ -130,6 +131,7 @@ class OsqpSolver:
         self._setup_time_s = 0.0
         self._ext: object | None = None  # the workspace's extension object (see _EXTENSION_CALLS)
         self._infinity = 0.0  # OSQP_INFTY: the wrapper clips the bounds to it, so does the adapter
+        stacking_loops.load_compiled()  # here, not in the first setup (a loop's first tick)
 
     def _osqp_kwargs(self) -> dict:
         s = asdict(self.settings)

@@ -84,7 +84,7 @@ def _csc_matvec(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, x: np
             out[indices[k]] += data[k] * xj
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")  # x / 0 is inf, as in NumPy
 def residual_products(c_data: np.ndarray, c_indices: np.ndarray, c_indptr: np.ndarray,
                       x_s: np.ndarray, y_s: np.ndarray, col_scale: np.ndarray,
                       row_scale: np.ndarray, p_data: np.ndarray, p_indices: np.ndarray,
@@ -131,3 +131,19 @@ def residual_products(c_data: np.ndarray, c_indices: np.ndarray, c_indptr: np.nd
         if v > dual or math.isnan(v):
             dual = v if not math.isnan(dual) else dual
     return primal, dual
+
+
+def load_compiled() -> None:
+    """Load (or compile) every loop here now, on scratch arrays of the types `qp.stacking` passes:
+    numba does it at the first call, which would otherwise fall into a control loop's first
+    tick."""
+    i32, i64, f64 = np.zeros(2, np.int32), np.zeros(1, np.int64), np.zeros(1)
+    same_pattern(i32, i32[:1], i32, i32[:1])
+    any_finite_at(f64, f64, i64)
+    scatter_scaled(f64.copy(), i64, f64, f64)
+    load_scaled_vectors(f64, f64, f64, f64, i64, np.ones(3), f64, f64, np.zeros(3), np.zeros(3),
+                        f64.copy())
+    one = np.ones(1)
+    residual_products(f64, np.zeros(1, np.int32), np.array([0, 1], np.int32), f64, f64, one, one,
+                      f64, np.zeros(1, np.int32), np.array([0, 1], np.int32), f64, f64, f64[:0],
+                      f64, f64, f64.copy(), f64.copy(), f64.copy())

@@ -41,7 +41,7 @@ from sim.physics_tick import PhysicsTick, compiled_tick_available, load_compiled
 from sim.terrain import Scene
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")  # x / 0 is inf, as in NumPy
 def _step_references(t0_s, dt_s, plan_time_s, stage_dt_s, xs, us, contact, joints_start,
                      joint_vel_start, forces_start, q_ref, qd_ref, forces, stance):
     """`ClosedLoop._tick_references_numpy`'s arithmetic per physics step, in its order."""
@@ -60,6 +60,17 @@ def _step_references(t0_s, dt_s, plan_time_s, stage_dt_s, xs, us, contact, joint
             stance[i, f] = contact[k, f]
             for a in range(3):
                 forces[i, f, a] = us[k, forces_start + 3 * f + a]
+
+
+@dataclass(frozen=True)
+class _ScratchPlan:
+    """What `ClosedLoop._tick_references` reads of a `Plan`, for loading its compiled loop."""
+
+    xs: np.ndarray
+    us: np.ndarray
+    contact: np.ndarray
+    time_s: float
+    stage_dt_s: float
 
 
 @dataclass(frozen=True)
@@ -262,6 +273,7 @@ class ClosedLoop:
         elif config.compiled_low_level:
             self.low_level.load_compiled()
         self._foot_body_ids = foot_body_ids(self.model, robot.foot_site_ids)
+        self._load_compiled_helpers()
         self._yaw_unwrapped = 0.0
         self._tick = 0
         self._vel_sum, self._yaw_rate_sum, self._n_sum = np.zeros(3), 0.0, 0
@@ -270,6 +282,21 @@ class ClosedLoop:
         self._warning_numbers = self.data.warning.number  # a view: MuJoCo updates it in place
         self._last_good_time_s = 0.0
         self.last_outcome: LoopOutcome | None = None
+
+    def _load_compiled_helpers(self) -> None:
+        """Load (or compile) the per-tick references' and the contact forces' compiled loops now,
+        on scratch data: numba does it at the first call, which would otherwise fall into the
+        loop's first tick."""
+        scratch = mujoco.MjData(self.model)
+        key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, self.config.initial_keyframe)
+        if key >= 0:
+            mujoco.mj_resetDataKeyframe(self.model, scratch, key)
+        mujoco.mj_forward(self.model, scratch)  # the keyframe's feet on the ground: contacts
+        foot_contact_forces(self.model, scratch, self._foot_body_ids)
+        n = 2
+        plan = _ScratchPlan(np.zeros((n + 1, ix.N_STATE)), np.zeros((n, ix.N_INPUT)),
+                            np.ones((n, ix.N_FEET), dtype=bool), 0.0, 1.0)
+        self._tick_references(plan, 0.0, 1)
 
     def reset(self, seed: int | None = None) -> None:
         """Start a new run from the configured keyframe (joint noise drawn from `seed`)."""
