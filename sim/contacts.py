@@ -1,22 +1,11 @@
-"""What the simulator measures at the feet: contact forces from MuJoCo's contact list.
-
-Each tick reads a few contacts; through the bindings the Python around every contact costs more
-than MuJoCo's own `mj_contactForce`. Where compiled code may call it
-(`sim.mujoco_c.c_contact_available`) the forces' loop over the contact list runs compiled, with
-NumPy's products in NumPy's order (the same forces bit for bit; `foot_contact_forces_bindings`
-stays as the fallback). The slip speeds stay on the bindings: their dot products are BLAS's,
-whose rounding a plain sum does not reproduce.
-"""
+"""What the simulator measures at the feet: contact forces from MuJoCo's contact list."""
 
 from __future__ import annotations
 
 from collections.abc import Iterator
 
 import mujoco
-import numba
 import numpy as np
-
-from sim import mujoco_c
 
 CONTACT_FORCE_THRESHOLD_N = 1.0  # a foot carrying more than this is in measured contact
 
@@ -56,20 +45,6 @@ def foot_contact_forces(mj_model: mujoco.MjModel, mj_data: mujoco.MjData,
                         feet_body_ids: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
     """(n_feet, 3) total contact force on each foot body (world frame, on the robot) and the
     (n_feet,) flags of feet carrying more than `CONTACT_FORCE_THRESHOLD_N`."""
-    if not mujoco_c.c_contact_available():
-        return foot_contact_forces_bindings(mj_model, mj_data, feet_body_ids)
-    forces = np.zeros((len(feet_body_ids), 3))
-    if mj_data.ncon:
-        contacts = mj_data.contact
-        _contact_forces(mj_model._address, mj_data._address, contacts.geom1, contacts.geom2,
-                        contacts.frame, mj_model.geom_bodyid, np.asarray(feet_body_ids), forces,
-                        np.zeros(6))
-    return forces, np.linalg.norm(forces, axis=1) > CONTACT_FORCE_THRESHOLD_N
-
-
-def foot_contact_forces_bindings(mj_model: mujoco.MjModel, mj_data: mujoco.MjData,
-                                 feet_body_ids: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
-    """`foot_contact_forces` through the bindings and NumPy."""
     forces = np.zeros((len(feet_body_ids), 3))
     wrench = np.zeros(6)
     for i, frame, _, foot, second in _foot_contacts(mj_model, mj_data, feet_body_ids):
@@ -94,22 +69,3 @@ def foot_slip_speeds(mj_model: mujoco.MjModel, mj_data: mujoco.MjData,
         tangential = float(np.linalg.norm(v - (v @ normal) * normal))
         speeds[foot] = tangential if np.isnan(speeds[foot]) else max(speeds[foot], tangential)
     return speeds
-
-
-@numba.njit(cache=True)
-def _contact_forces(model_address, data_address, geom1, geom2, frames, geom_bodyid, foot_bodies,
-                    forces, wrench):
-    """`foot_contact_forces_bindings`' sums over the contact list, in its order."""
-    for i in range(geom1.shape[0]):
-        b1, b2 = geom_bodyid[geom1[i]], geom_bodyid[geom2[i]]
-        for foot in range(foot_bodies.shape[0]):
-            body = foot_bodies[foot]
-            if body != b1 and body != b2:
-                continue
-            mujoco_c.mj_contactForce(model_address, data_address, i, wrench.ctypes)
-            sign = 1.0 if body == b2 else -1.0
-            for a in range(3):  # frame' wrench[:3]: the frame's rows are the contact axes
-                f = frames[i, a] * wrench[0] + frames[i, 3 + a] * wrench[1] \
-                    + frames[i, 6 + a] * wrench[2]
-                forces[foot, a] += sign * f
-

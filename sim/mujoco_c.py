@@ -8,8 +8,7 @@ baked into the cache) and runs the very same C code as the bindings, bit for bit
 
 A C declaration that does not match the library would corrupt memory without an error, so
 `c_ray_available()` (the terrain's ray casts) and `c_step_available()` (the physics tick's
-`mj_step1`, `mj_step2`, `mj_jacSite`) and `c_contact_available()` (the contact forces'
-`mj_contactForce`) allow the C path only when the header shipped with the
+`mj_step1`, `mj_step2`, `mj_jacSite`) allow the C path only when the header shipped with the
 installed bindings declares the functions exactly as below (checked once per process, where the
 library is also loaded); callers fall back to the bindings otherwise.
 
@@ -50,10 +49,6 @@ MJ_STEP_DECLARATIONS = (
     "int site);",
 )
 
-MJ_CONTACT_DECLARATIONS = (
-    "MJAPI void mj_contactForce(const mjModel* m, const mjData* d, int id, mjtNum result[6]);",
-)
-
 
 def _declared(declarations: tuple[str, ...]) -> bool:
     """Whether the installed bindings' header declares each of `declarations` exactly, their
@@ -87,13 +82,6 @@ def c_step_available() -> bool:
     return _declared(MJ_STEP_DECLARATIONS)
 
 
-@functools.cache
-def c_contact_available() -> bool:
-    """Whether compiled code may call `mj_contactForce` here (`MJ_CONTACT_DECLARATIONS`, see
-    `_declared`)."""
-    return _declared(MJ_CONTACT_DECLARATIONS)
-
-
 # mjtNum mj_ray(const mjModel* m, const mjData* d, const mjtNum pnt[3], const mjtNum vec[3],
 #               const mjtByte* geomgroup, mjtBool flg_static, int bodyexclude, int geomid[1],
 #               mjtNum normal[3]);  (mujoco.h)
@@ -108,6 +96,3 @@ mj_step2 = types.ExternalFunction("mj_step2", types.void(types.intp, types.intp)
 # jacr is passed as an integer so that 0 is its NULL (a pointer and an intp share a register)
 mj_jacSite = types.ExternalFunction("mj_jacSite", types.void(
     types.intp, types.intp, types.CPointer(types.float64), types.intp, types.int32))
-# void mj_contactForce(const mjModel* m, const mjData* d, int id, mjtNum result[6]);
-mj_contactForce = types.ExternalFunction("mj_contactForce", types.void(
-    types.intp, types.intp, types.int32, types.CPointer(types.float64)))

@@ -409,20 +409,3 @@ def test_loading_the_compiled_law_touches_no_state(robot):
     np.testing.assert_array_equal(data.ctrl, 1.5)
     with pytest.raises(SimInputError, match="apply_step called before prepare_tick"):
         ctl.apply_step(data, 0)
-
-
-def test_contact_forces_fall_back_to_the_bindings_where_c_cannot_be_called(robot, monkeypatch):
-    """Without MuJoCo's C functions declared for compiled code the forces come from the bindings
-    path, the same values as the compiled loop's."""
-    from sim import mujoco_c
-
-    m = robot.mj_model
-    bodies = foot_body_ids(m, robot.foot_site_ids)
-    qpos = robot.keyframe_qpos("standing")
-    qpos[2] -= 0.003
-    data = _data_at(m, qpos)
-    compiled = foot_contact_forces(m, data, bodies)
-    monkeypatch.setattr(mujoco_c, "c_contact_available", lambda: False)
-    fallback = foot_contact_forces(m, data, bodies)
-    assert np.array_equal(compiled[0], fallback[0]) and np.array_equal(compiled[1], fallback[1])
-    assert np.all(compiled[1])
