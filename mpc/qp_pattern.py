@@ -36,7 +36,8 @@ def outside_entries(mask: np.ndarray) -> np.ndarray:
 @numba.njit(cache=True)
 def _nonzero_at(values: np.ndarray, outside: np.ndarray) -> bool:
     """True if a row of `values` (blocks, r * c) is non-zero at a flat index in `outside` (a NaN
-    is not: it is the sanitiser's to catch, as NumPy's max > 0 lets it through)."""
+    is not: it is the sanitiser's to catch; a real non-zero beside a NaN is, where NumPy's
+    max() > 0 of the earlier check was NaN and let the block through)."""
     for blk in range(values.shape[0]):
         for k in outside:
             if abs(values[blk, k]) > 0.0:
@@ -62,7 +63,7 @@ def check_pattern(name: str, values: np.ndarray, mask: np.ndarray,
     if not outside.size or not _nonzero_at(
             np.ascontiguousarray(values).reshape(-1, mask.size), outside):
         return
-    size = np.abs(values[..., ~mask]).max()
+    size = np.nanmax(np.abs(values[..., ~mask]))
     raise MpcError(
         f"{name} has a non-zero of size {size:.3g} outside the QP's fixed sparsity "
         "pattern; widen the pattern for this model")

@@ -152,6 +152,7 @@ class OsqpSolver:
 
     def setup(self, qp: QP) -> None:
         t0 = time.perf_counter()
+        self._ext = None  # a failed set-up must not leave the previous workspace in use
         scale = self._variable_scale
         try:
             if scale is None and self.settings.variable_scaling:

@@ -95,7 +95,9 @@ def residual_products(c_data: np.ndarray, c_indices: np.ndarray, c_indptr: np.nd
     `qp.stacking.StackedQP.solution_residuals` defines them; leaves x = D x_s and px = P x for the
     objective.
 
-    A NaN anywhere makes the residual NaN (np.max's rule)."""
+    For finite data the same values bit for bit; a NaN in any group makes the residual NaN (where
+    the NumPy version's Python max() of the four groups' maxima keeps a NaN only from the first
+    group)."""
     n, m = x_s.shape[0], cz.shape[0]
     m_eq, m_in = b.shape[0], h.shape[0]
     for j in range(n):

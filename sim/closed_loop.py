@@ -284,15 +284,8 @@ class ClosedLoop:
         self.last_outcome: LoopOutcome | None = None
 
     def _load_compiled_helpers(self) -> None:
-        """Load (or compile) the per-tick references' and the contact forces' compiled loops now,
-        on scratch data: numba does it at the first call, which would otherwise fall into the
-        loop's first tick."""
-        scratch = mujoco.MjData(self.model)
-        key = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_KEY, self.config.initial_keyframe)
-        if key >= 0:
-            mujoco.mj_resetDataKeyframe(self.model, scratch, key)
-        mujoco.mj_forward(self.model, scratch)  # the keyframe's feet on the ground: contacts
-        foot_contact_forces(self.model, scratch, self._foot_body_ids)
+        """Load (or compile) the per-tick references' compiled loop now, on scratch data: numba
+        does it at the first call, which would otherwise fall into the loop's first tick."""
         n = 2
         plan = _ScratchPlan(np.zeros((n + 1, ix.N_STATE)), np.zeros((n, ix.N_INPUT)),
                             np.ones((n, ix.N_FEET), dtype=bool), 0.0, 1.0)

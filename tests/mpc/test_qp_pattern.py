@@ -39,3 +39,12 @@ def test_check_pattern_lets_nan_through_as_numpys_max_did(rng):
 def test_check_pattern_names_a_wrong_shape():
     with pytest.raises(MpcError, match=r"block has shape \(3, 4\)"):
         check_pattern("block", np.zeros((3, 4)), np.ones((4, 4), dtype=bool))
+
+
+def test_check_pattern_raises_for_a_non_zero_beside_a_nan():
+    """NumPy's max() > 0 was NaN here and let the block through; the check names the non-zero."""
+    mask = np.eye(3, dtype=bool)
+    values = np.eye(3)
+    values[0, 1], values[0, 2] = np.nan, 5.0
+    with pytest.raises(MpcError, match="non-zero of size 5 outside"):
+        check_pattern("block", values, mask)

@@ -296,6 +296,10 @@ def test_workspace_calls_give_the_wrappers_results(stage_qps, monkeypatch):
 
     factory = stage_qps(4)
     chain = [factory.qp(drift=0.03 * k)[0] for k in range(4)]
+    last = chain[-1]  # a new P as well: the update passes P's values too
+    chain.append(QP(P=2.0 * last.P, q=last.q, A=last.A, b=last.b, G=last.G, h=last.h,
+                    lb=last.lb, ub=last.ub, eq_blocks=last.eq_blocks,
+                    ineq_blocks=last.ineq_blocks, metadata=last.metadata))
     settings = OsqpSettings(max_iter=40)
 
     def run() -> tuple:
@@ -306,6 +310,7 @@ def test_workspace_calls_give_the_wrappers_results(stage_qps, monkeypatch):
             s.update(qp)
             s.warm_start(out[-1].x)
             out.append(s.solve())
+        assert s._stacked.P_changed  # the last update carried P
         return s, out
 
     fast, results = run()

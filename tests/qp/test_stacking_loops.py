@@ -52,9 +52,17 @@ def test_residuals_equal_the_numpy_reference_bit_for_bit(stage_qps, rng):
         want = st.solution_residuals_numpy(x_s, y_s, qp2)
         assert got == want
         assert all(v > 0 for v in got[:2])
-    x_s[3] = np.nan
-    primal, dual, _ = st.solution_residuals(x_s, y_s, qp2)
-    assert np.isnan(primal) and np.isnan(dual)
+    # a NaN: where the NumPy version also returns NaN (in x, the first group's rows) both agree;
+    # a NaN only in a later group's data the compiled residual reports too
+    x_nan = x_s.copy()
+    x_nan[3] = np.nan
+    got = st.solution_residuals(x_nan, y_s, qp2)
+    want = st.solution_residuals_numpy(x_nan, y_s, qp2)
+    assert np.isnan(got[0]) and np.isnan(want[0]) and np.isnan(got[1]) and np.isnan(want[1])
+    qp_nan = QP(P=qp2.P, q=qp2.q, A=qp2.A, b=qp2.b, G=qp2.G, h=np.where(np.arange(qp2.n_ineq) == 0,
+                np.nan, qp2.h), lb=qp2.lb, ub=qp2.ub, eq_blocks=qp2.eq_blocks,
+                ineq_blocks=qp2.ineq_blocks, metadata=qp2.metadata)
+    assert np.isnan(st.solution_residuals(x_s, y_s, qp_nan)[0])
 
 
 @pytest.mark.parametrize("change", ["indptr", "indices", "length"])
