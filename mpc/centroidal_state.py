@@ -50,10 +50,8 @@ def euler_zyx_from_quat_wxyz(quat_wxyz: np.ndarray) -> np.ndarray:
         CentroidalModelError: the quaternion is not 4 finite numbers with non-zero norm.
     """
     quat = np.asarray(quat_wxyz, dtype=float)
-    if quat.shape != (4,) or not np.isfinite(quat).all():
-        raise CentroidalModelError(f"quaternion {quat} is not a finite, non-zero 4-vector")
-    norm = np.linalg.norm(quat)
-    if norm == 0.0:
+    if (quat.shape != (4,) or not np.isfinite(quat).all()
+            or (norm := np.linalg.norm(quat)) == 0.0):
         raise CentroidalModelError(f"quaternion {quat} is not a finite, non-zero 4-vector")
     # the five entries of `rotation_from_quat_wxyz`'s matrix the angles need, with its
     # expressions, on floats (NumPy's per-scalar overhead was most of this function's time)

@@ -39,7 +39,7 @@ import scipy.sparse as sp
 from mpc import centroidal_indices as ix
 from mpc.centroidal_qp import FORCE_UNIT_FRACTION, CostWeights, StagePatterns
 from mpc.exceptions import MpcError
-from mpc.qp_pattern import check_pattern, coo_to_csc_permutation
+from mpc.qp_pattern import check_pattern, coo_to_csc_permutation, outside_entries
 from mpc.relaxed_barrier import RelaxedBarrier, expand_force_barriers
 from mpc.stage_layout import StageLayout
 from qp.problem import HORIZON_KEY, OBJECTIVE_CONSTANT_KEY, QP, VARIABLE_SCALE_KEY
@@ -158,12 +158,19 @@ class ChipNativeQpBuilder:
             etre = (self._mask_E.T.astype(np.int64) @ r_mask.astype(np.int64)
                     @ self._mask_E.astype(np.int64)) > 0
             self._mask_Px = etre | np.eye(NX, dtype=bool)
+        # the entries outside each mask, found once for the per-tick checks
+        self._outside = {name: outside_entries(mask) for name, mask in vars(self).items()
+                         if name.startswith("_mask_")}
         self._build_patterns()
         scale = lay.force_scale(self.max_normal_force_n * FORCE_UNIT_FRACTION)
         scale.flags.writeable = False
         self._variable_scale = scale
 
     # ---- patterns -------------------------------------------------------------------------
+    def _check(self, name: str, values: np.ndarray, mask_name: str) -> None:
+        """`check_pattern` of a block against one of the masks, with its outside entries."""
+        check_pattern(name, values, getattr(self, mask_name), self._outside[mask_name])
+
     def _build_patterns(self) -> None:
         lay, n = self.layout, self.layout.horizon
         ra, ca = np.nonzero(self._mask_A)
@@ -225,21 +232,21 @@ class ChipNativeQpBuilder:
         ra, ca, rb, cb, rx, cx, rf, cf = self._idx
         b_qd = lin.B[:, :, ix.JOINT_VEL]
         E = np.zeros_like(lin.E) if self.keeps_foot_rows else lin.E
-        check_pattern("projection E", E, self._mask_E)
+        self._check("projection E", E, "_mask_E")
         a_tilde = lin.A + b_qd @ E
-        check_pattern("projected dynamics A + B_qd E", a_tilde, self._mask_A)
+        self._check("projected dynamics A + B_qd E", a_tilde, "_mask_A")
         stance_cols = np.repeat(contact, ix.FORCE_DIM, axis=1)  # (N, 12)
         b_f = lin.B[:, :, ix.FORCES] * stance_cols[:, None, :]
-        check_pattern("dynamics B (forces)", b_f, self._mask_Bf)
+        self._check("dynamics B (forces)", b_f, "_mask_Bf")
 
         dyn = np.concatenate([-a_tilde[:, ra, ca], -b_f[:, rb, cb], np.ones((n, NX))], axis=1)
         parts = [np.ones(NX), dyn.ravel()]
         b_parts = [np.asarray(x_measured, dtype=float) - lin.x_bar[0], lin.defects.ravel()]
         if self.keeps_foot_rows:
             rq, cq, rvx, cvx, rd, cd = self._row_idx
-            check_pattern("dynamics B (joint velocities)", b_qd, self._mask_Bqd)
-            check_pattern("foot-velocity Jacobian (x)", lin.foot_vel_x, self._mask_Vx)
-            check_pattern("foot-velocity Jacobian (qd)", lin.foot_vel_qd, self._mask_D)
+            self._check("dynamics B (joint velocities)", b_qd, "_mask_Bqd")
+            self._check("foot-velocity Jacobian (x)", lin.foot_vel_x, "_mask_Vx")
+            self._check("foot-velocity Jacobian (qd)", lin.foot_vel_qd, "_mask_D")
             parts += [(-b_qd[:, rq, cq]).ravel(),
                       np.concatenate([lin.foot_vel_x[:, rvx, cvx], lin.foot_vel_qd[:, rd, cd]],
                                      axis=1).ravel()]
@@ -262,7 +269,7 @@ class ChipNativeQpBuilder:
         etr = np.einsum("kji,jl->kil", E, r_qd)  # E' R_qd, (N, 24, 12)
         p_x = etr @ E
         p_x[:, np.arange(NX), np.arange(NX)] += q_state
-        check_pattern("state cost (with E' R_qd E)", p_x, self._mask_Px)
+        self._check("state cost (with E' R_qd E)", p_x, "_mask_Px")
         barrier = expand_force_barriers(
             f_bar.reshape(n, ix.N_FEET, 3), contact, self.friction_coefficient,
             self.soft.cone_regularization_n2, self.soft.barrier, self.soft.weight * dt)

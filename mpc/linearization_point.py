@@ -14,6 +14,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from mpc.numba_rules import clip
+
 
 def resampled_plan_numpy(prev_time_s: float, prev_stage_dt_s: float, prev_xs: np.ndarray,
                          prev_us: np.ndarray, time_s: float, n_stages: int, stage_dt_s: float
@@ -36,7 +38,7 @@ def _resampled_plan(prev_time_s, prev_stage_dt_s, prev_xs, prev_us, time_s, stag
     offset = (time_s - prev_time_s) / prev_stage_dt_s
     for i in range(xs.shape[0]):
         rel = offset + i * stage_dt_s / prev_stage_dt_s
-        rel = _clip(rel, 0.0, float(n_prev))
+        rel = clip(rel, 0.0, float(n_prev))
         k = min(int(np.floor(rel)), n_prev - 1)
         frac = rel - k
         for j in range(xs.shape[1]):
@@ -71,28 +73,17 @@ def clip_to_domain_numpy(xs: np.ndarray, us: np.ndarray, x_measured: np.ndarray,
 
 
 @numba.njit(cache=True)
-def _clip(v: float, lo: float, hi: float) -> float:
-    """np.clip of one value: min(max(v, lo), hi), a NaN anywhere giving NaN."""
-    if v != v or lo != lo:
-        return v if v != v else lo
-    v = v if v >= lo else lo
-    if hi != hi:
-        return hi
-    return v if v <= hi else hi
-
-
-@numba.njit(cache=True)
 def _clip_to_domain(xs, us, x_measured, state_range, tilt_columns, max_tilt_rad, force_start,
                     force_stop, max_force_n):
     for i in range(xs.shape[0]):
         for j in range(xs.shape[1]):
-            xs[i, j] = _clip(xs[i, j], x_measured[j] - state_range[j],
+            xs[i, j] = clip(xs[i, j], x_measured[j] - state_range[j],
                              x_measured[j] + state_range[j])
         for j in tilt_columns:
-            xs[i, j] = _clip(xs[i, j], -max_tilt_rad, max_tilt_rad)
+            xs[i, j] = clip(xs[i, j], -max_tilt_rad, max_tilt_rad)
     for i in range(us.shape[0]):
         for j in range(force_start, force_stop):
-            us[i, j] = _clip(us[i, j], -max_force_n, max_force_n)
+            us[i, j] = clip(us[i, j], -max_force_n, max_force_n)
 
 
 def clip_to_domain(xs: np.ndarray, us: np.ndarray, x_measured: np.ndarray,

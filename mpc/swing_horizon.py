@@ -18,6 +18,7 @@ import numba
 import numpy as np
 
 from mpc import swing as swing_module
+from mpc.numba_rules import maximum, minimum
 from mpc.swing import SwingConfig, swing_reference
 
 
@@ -46,26 +47,6 @@ def swing_segments_numpy(stage_times_s: np.ndarray, contact: np.ndarray, time_s:
     return progress, swinging, later[..., 0], p_lo, p_td
 
 
-@numba.njit(cache=True)
-def _maximum(a: float, b: float) -> float:
-    """np.maximum of two floats (a NaN wins)."""
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a >= b else b
-
-
-@numba.njit(cache=True)
-def _minimum(a: float, b: float) -> float:
-    """np.minimum of two floats (a NaN wins)."""
-    if a != a:
-        return a
-    if b != b:
-        return b
-    return a if a <= b else b
-
-
 @numba.njit(cache=True, error_model="numpy")  # x / 0 is inf, as in NumPy
 def _swing_segments(stage_times_s, contact, time_s, start_time_s, period_s, duty_factor,
                     offsets, footholds, liftoff, stride, progress, swinging, later, p_lo, p_td):
@@ -78,7 +59,7 @@ def _swing_segments(stage_times_s, contact, time_s, start_time_s, period_s, duty
             cycle = np.floor(total)
             progress[k, f] = (total - cycle - duty_factor) / (1.0 - duty_factor)
             swinging[k, f] = (not contact[k, f]) and stage_times_s[k] >= start_time_s
-            n_later = _maximum(cycle - cycle_now, 0.0)
+            n_later = maximum(cycle - cycle_now, 0.0)
             later[k, f] = n_later
             for a in range(3):
                 if n_later > 0:
@@ -152,7 +133,7 @@ def _swing_velocity_refs(s, s_cubed, swinging, p_lo, p_td, clearance, foot_pos_l
                 pos[a] = p_lo[k, f, a] + step * smooth
                 vel[a] = step * dsmooth
             z0, z1 = p_lo[k, f, 2], p_td[k, f, 2]
-            apex = _maximum(_maximum(z0, z1), clearance[k, f]) + swing_height_m
+            apex = maximum(maximum(z0, z1), clearance[k, f]) + swing_height_m
             if sk < 0.5:
                 pos[2], vel[2] = _hermite(sk / 0.5, z0, liftoff_speed_mps, apex, 0.0, half)
             else:
@@ -162,7 +143,7 @@ def _swing_velocity_refs(s, s_cubed, swinging, p_lo, p_td, clearance, foot_pos_l
             fb1 = gain_per_s * (pos[1] - foot_pos_lin[k, f, 1])
             fb2 = gain_per_s * (pos[2] - foot_pos_lin[k, f, 2])
             norm = math.sqrt(fb0 * fb0 + fb1 * fb1 + fb2 * fb2)
-            scale = _minimum(1.0, max_feedback_mps / _maximum(norm, 1e-12))
+            scale = minimum(1.0, max_feedback_mps / maximum(norm, 1e-12))
             vel_ref[k, f, 0] = vel[0] + fb0 * scale
             vel_ref[k, f, 1] = vel[1] + fb1 * scale
             vel_ref[k, f, 2] = vel[2] + fb2 * scale

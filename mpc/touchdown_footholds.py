@@ -14,6 +14,7 @@ import math
 import numba
 import numpy as np
 
+from mpc.numba_rules import maximum, minimum
 from mpc.reference import VelocityCommand, base_pose_reference
 from mpc.swing import GRAVITY_MPS2, SwingConfig, raibert_footholds
 
@@ -57,8 +58,7 @@ def _touchdown_footholds(anchor_x, anchor_y, anchor_yaw, vx, vy, w, to_touchdown
         shift_x = half_stance_s * cmd_x + capture * (v_meas[0] - cmd_x)
         shift_y = half_stance_s * cmd_y + capture * (v_meas[1] - cmd_y)
         norm = math.sqrt(shift_x * shift_x + shift_y * shift_y)
-        step = max_step_m / max(norm, 1e-12)
-        scale = 1.0 if step >= 1.0 else step  # np.minimum(1.0, step), step finite and > 0
+        scale = minimum(1.0, max_step_m / maximum(norm, 1e-12))
         out[f, 0] = hip_x + shift_x * scale
         out[f, 1] = hip_y + shift_y * scale
         out[f, 2] = ground_height_m

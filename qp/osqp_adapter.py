@@ -182,10 +182,8 @@ class OsqpSolver:
         st = self._stacked
         px = st.P_upper.data if st.P_changed else None  # unchanged: one refactorisation for A
         if self._ext is None:
-            if px is None:
-                self._solver.update(q=st.q, l=st.l, u=st.u, Ax=st.C.data)
-            else:
-                self._solver.update(q=st.q, l=st.l, u=st.u, Px=px, Ax=st.C.data)
+            self._solver.update(q=st.q, l=st.l, u=st.u, Ax=st.C.data,
+                                **({} if px is None else {"Px": px}))
         else:  # what the wrapper's update calls, with its clipping of the bounds
             inf = self._infinity
             self._ext.update_data_vec(q=st.q, l=np.maximum(st.l, -inf), u=np.minimum(st.u, inf))

@@ -74,6 +74,17 @@ def load_scaled_vectors(b: np.ndarray, h: np.ndarray, lb: np.ndarray, ub: np.nda
 
 
 @numba.njit(cache=True)
+def _maximum(a: float, b: float) -> float:
+    """np.maximum(a, b): a NaN in either is the result (`mpc.numba_rules.maximum`, which this
+    package cannot import)."""
+    if a != a:
+        return a
+    if b != b:
+        return b
+    return a if a >= b else b
+
+
+@numba.njit(cache=True)
 def _csc_matvec(data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, x: np.ndarray,
                 out: np.ndarray) -> None:
     """out = M x for a CSC matrix, walking columns and adding into rows as scipy's csc_matvec."""
@@ -107,21 +118,13 @@ def residual_products(c_data: np.ndarray, c_indices: np.ndarray, c_indptr: np.nd
     for i in range(m):
         cz[i] = cz[i] / row_scale[i]
     for i in range(m_eq):
-        v = abs(cz[i] - b[i])
-        if v > primal or math.isnan(v):
-            primal = v if not math.isnan(primal) else primal
+        primal = _maximum(primal, abs(cz[i] - b[i]))
     for i in range(m_in):
-        v = cz[m_eq + i] - h[i]
-        if v > primal or math.isnan(v):
-            primal = v if not math.isnan(primal) else primal
+        primal = _maximum(primal, cz[m_eq + i] - h[i])
     for j in range(n):
-        v = lb[j] - x[j]
-        if v > primal or math.isnan(v):
-            primal = v if not math.isnan(primal) else primal
+        primal = _maximum(primal, lb[j] - x[j])
     for j in range(n):
-        v = x[j] - ub[j]
-        if v > primal or math.isnan(v):
-            primal = v if not math.isnan(primal) else primal
+        primal = _maximum(primal, x[j] - ub[j])
     _csc_matvec(p_data, p_indices, p_indptr, x, px)
     dual = 0.0
     for j in range(n):
@@ -129,9 +132,7 @@ def residual_products(c_data: np.ndarray, c_indices: np.ndarray, c_indptr: np.nd
         s = 0.0
         for k in range(c_indptr[j], c_indptr[j + 1]):
             s += c_data[k] * y_s[c_indices[k]]
-        v = abs(px[j] + q[j] + s / col_scale[j])
-        if v > dual or math.isnan(v):
-            dual = v if not math.isnan(dual) else dual
+        dual = _maximum(dual, abs(px[j] + q[j] + s / col_scale[j]))
     return primal, dual
 
 

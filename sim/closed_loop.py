@@ -28,6 +28,7 @@ import numpy as np
 from mpc import centroidal_indices as ix
 from mpc.centroidal_state import euler_zyx_from_quat_wxyz
 from mpc.controller import MpcController, Plan
+from mpc.numba_rules import clip
 from mpc.reference import CommandProfile, VelocityCommand
 from robots.conventions import rotation_from_quat_wxyz
 from sim.contacts import foot_body_ids, foot_contact_forces, foot_slip_speeds
@@ -50,8 +51,7 @@ def _step_references(t0_s, dt_s, plan_time_s, stage_dt_s, xs, us, contact, joint
     for i in range(q_ref.shape[0]):
         rel = ((t0_s + i * dt_s) - plan_time_s) / stage_dt_s
         k = min(max(int(np.floor(rel)), 0), n_stages - 1)
-        frac = rel - k
-        frac = 0.0 if frac < 0.0 else (1.0 if frac > 1.0 else frac)  # finite times: np.clip
+        frac = clip(rel - k, 0.0, 1.0)
         for j in range(n_joints):
             q_ref[i, j] = ((1.0 - frac) * xs[k, joints_start + j]
                            + frac * xs[k + 1, joints_start + j])
