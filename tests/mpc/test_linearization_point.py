@@ -45,3 +45,12 @@ def test_clip_to_domain_equals_numpy(rng):
     np.testing.assert_array_equal(xs, want_xs)  # NaN where NumPy's clip leaves one
     np.testing.assert_array_equal(us, want_us)
     assert np.isnan(xs[3, 5]) and np.any(np.abs(us[:, ix.FORCES]) == 600.0)
+
+
+def test_clip_to_domain_refuses_layouts_it_cannot_write():
+    xs, us = np.zeros((4, ix.N_STATE)), np.zeros((3, ix.N_INPUT))
+    args = (np.zeros(ix.N_STATE), np.ones(ix.N_STATE), [ix.PITCH, ix.ROLL], 1.2)
+    with pytest.raises(ValueError, match="C-contiguous"):
+        clip_to_domain(xs.T.copy().T, us, *args, ix.FORCES, 600.0)
+    with pytest.raises(ValueError, match="contiguous slice"):
+        clip_to_domain(xs, us, *args, slice(0, 12, 2), 600.0)

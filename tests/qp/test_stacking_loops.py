@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from qp.exceptions import SolverError
 from qp.problem import QP
 from qp.stacking import StackedQP
 from qp.stacking_loops import same_pattern
@@ -78,3 +79,14 @@ def test_same_pattern_sees_any_change(change):
     else:
         indices = indices[:-1]
     assert not same_pattern(a.indptr, a.indices, indptr, indices)
+
+
+
+def test_load_names_bounds_of_the_wrong_length(stage_qps):
+    """The compiled loops index the bounds by variable: a QP whose bounds were changed to the
+    wrong length after its own validation is refused by name, not read past its end."""
+    qp, _ = stage_qps(3).qp()
+    st = _stacked(qp)
+    object.__setattr__(qp, "lb", qp.lb[:-1])
+    with pytest.raises(SolverError, match="lb / ub must have"):
+        st.load(qp)
