@@ -26,7 +26,8 @@ SUITE_KEYS = ("name", "description", "scenarios", "seeds", "duration_s", "refere
               "reference_every_n_ticks", "cell_timeout_s", "solvers")
 SOLVER_KEYS = ("label", "solver", "formulation", "horizon", "settings")
 SOLVER_SETTINGS = {"osqp": ("eps", "max_iter"), "neuro": ("iterations", "precision"),
-                   "pipg": ("iterations",), "clarabel": (), "riccati": (), "kkt": ()}
+                   "pipg": ("iterations",), "clarabel": (), "riccati": (), "kkt": (),
+                   "piqp": ("eps",)}
 MAX_SUITE_HORIZON = 500  # stages: the longest horizon a suite cell may ask for
 REFERENCES = ("piqp", "osqp", "clarabel", "none")
 HASH_VERSION = "quadmpc-suite-cell-1"
@@ -74,11 +75,13 @@ class SolverSpec:
 
     def solver_settings(self) -> Any:
         """The settings dataclass the run uses (the closed-loop defaults, overridden)."""
-        from experiments.runs.solver_settings import neuro_settings, osqp_settings
+        from experiments.runs.solver_settings import neuro_settings, osqp_settings, piqp_settings
 
         s = self.settings
         if self.solver == "osqp":
             return osqp_settings(s.get("eps"), s.get("max_iter"), self.formulation)
+        if self.solver == "piqp":
+            return piqp_settings(s.get("eps"))
         if self.solver in ("neuro", "pipg"):
             return neuro_settings(self.solver, precision=s.get("precision", "fixed"),
                                   iterations=s.get("iterations"), formulation=self.formulation)
