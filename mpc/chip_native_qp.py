@@ -190,6 +190,9 @@ class ChipNativeQpBuilder:
         scale.flags.writeable = False
         self._variable_scale = scale
         self._no_rows = sp.csc_matrix((0, lay.n_variables))  # G and h: shared, nothing to change
+        w, dt = self.weights, self.stage_dt_s
+        self._weights = (2.0 * dt * w.state_diagonal(), 2.0 * w.terminal_factor * w.state_diagonal(),
+                         2.0 * dt * self.joint_velocity_weight, 2.0 * dt * w.contact_force)
         self._no_rows_rhs = np.zeros(0)
 
     # ---- patterns -------------------------------------------------------------------------
@@ -264,7 +267,7 @@ class ChipNativeQpBuilder:
         stance flags and the tracking reference x_ref (N+1, 24), u_ref (N, 24) (u_ref's joint
         velocities are the reference of the eliminated ones). The values come from the compiled
         fill (`mpc.chip_native_loops`)."""
-        lay, n, w, dt = self.layout, self.layout.horizon, self.weights, self.stage_dt_s
+        lay, n, dt = self.layout, self.layout.horizon, self.stage_dt_s
         contact = np.asarray(contact, dtype=bool)
         if contact.shape != (n, ix.N_FEET):
             raise MpcError(f"contact schedule has shape {contact.shape}, expected {(n, ix.N_FEET)}")
@@ -291,10 +294,7 @@ class ChipNativeQpBuilder:
             b[NX * (n + 1):] = lin.foot_vel_rhs.ravel()
         A = _csc_with(self._A_pattern, A_data)
 
-        q_state = 2.0 * dt * w.state_diagonal()
-        q_terminal = 2.0 * w.terminal_factor * w.state_diagonal()
-        r_qd = 2.0 * dt * self.joint_velocity_weight
-        r_f = 2.0 * dt * w.contact_force
+        q_state, q_terminal, r_qd, r_f = self._weights
         f_bar = u_bar[:, ix.FORCES] * stance_cols
         barrier = expand_force_barriers(f_bar.reshape(n, ix.N_FEET, 3), contact,
                                         self.friction_coefficient,

@@ -1,8 +1,8 @@
 """The relaxed barrier's penalties and their expansion (`mpc.relaxed_barrier`), compiled: per foot
 and stage they are a few dozen scalar operations, which NumPy spread over ~40 array passes of
-(N, 4) entries (0.23 ms at N = 100 against ~5 us here). Each formula is written in NumPy's order
-of operations (both branches' expressions, products left to right), so the results are NumPy's
-bit for bit; the formulas: docs/centroidal-model.md."""
+(N, 4) entries (0.22 ms at N = 100 against 0.03 ms here, the wrapper's reshapes included). Each
+formula is written in NumPy's order of operations (both branches' expressions, products left to
+right), so the results are NumPy's bit for bit; the formulas: docs/centroidal-model.md."""
 
 from __future__ import annotations
 
