@@ -1,6 +1,7 @@
 """The product's question per horizon: the default trot at N in {25, 50, 100, 175}, each horizon a
-`quadmpc compare` of OSQP on the hard QPs, OSQP ('as in the paper') and the exact riccati (the
-CPU's best) on the chip-native QPs, and the Loihi 2 emulator on the chip-native QPs.
+`quadmpc compare` of PIQP (their CPU best) and OSQP on the hard QPs, OSQP ('as in the paper') and
+the exact riccati (the CPU's best) on the chip-native QPs, and the Loihi 2 emulator on the
+chip-native QPs.
 
 Per horizon: tracking, each path's solve and whole tick (`energy_columns.whole_tick`), the
 break-even link bandwidth of the chip against each CPU path, and the paper's per-solve ratios
@@ -15,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 HORIZONS = (25, 50, 100, 175)
-RUNS = ("osqp@hard", "osqp@chip_native", "riccati@chip_native", "neuro@chip_native")
+RUNS = ("piqp@hard", "osqp@hard", "osqp@chip_native", "riccati@chip_native", "neuro@chip_native")
 PAPER_RATIOS = {"energy": 200.0, "edp": 520.0}  # the paper's headline against OSQP, largest N
 
 

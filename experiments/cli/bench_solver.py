@@ -21,6 +21,11 @@ from experiments.cli.arg_types import (
 )
 
 
+def _capture_folder(out: Path) -> Path:
+    """The captures' default folder beside --out: OUT's stem + "-captures" (never OUT itself,
+    which the JSON is written to)."""
+    return out.parent / (out.stem + "-captures")
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--horizons", type=positive_int_list, default=tuple(DEFAULT_HORIZONS),
                         help="synthetic MPC horizons N")
@@ -64,7 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "pass p50)")
     e.add_argument("--capture-root", type=Path, default=None, metavar="DIR",
                    help="DIR/N<h>/qps: reused where a capture exists, else captured there "
-                        "(--capture-seconds of chip-native trot); default: beside --out")
+                        "(--capture-seconds of chip-native trot); default: OUT-captures beside --out")
     h = parser.add_argument_group("hard-QP solvers (--hard-solvers)")
     h.add_argument("--hard-solvers", action="store_true",
                    help="instead of the emulator: the loop's OSQP beside PIQP at control "
@@ -95,7 +100,7 @@ def run_qp_solvers(args: argparse.Namespace) -> int:
         return 2
     qp_dir = args.capture
     if qp_dir is None:
-        qp_dir = capture_chain(args.out.with_suffix(""), horizon=25, duration_s=args.capture_seconds)
+        qp_dir = capture_chain(_capture_folder(args.out), horizon=25, duration_s=args.capture_seconds)
     report = run_qp_solver_bench(qp_dir, accuracy_every=args.accuracy_every)
     report["provenance"] = provenance(0)
     print(format_qp_solver_table(report))
@@ -123,7 +128,7 @@ def run_baseline(args: argparse.Namespace) -> int:
     from experiments.runs.provenance import provenance
 
     report = run_against_revision(args.baseline, _bench_arguments(args), args.baseline_repeats,
-                                  args.out.with_suffix("").parent / (args.out.stem + "-runs"))
+                                  args.out.parent / (args.out.stem + "-runs"))
     report["provenance"] = provenance(args.seed)
     print(format_revision_table(report))
     write_json(args.out, report)
@@ -147,7 +152,7 @@ def run_exact_solvers(args: argparse.Namespace) -> int:
         return 2
     import os
 
-    root = args.capture_root if args.capture_root is not None else args.out.with_suffix("")
+    root = args.capture_root if args.capture_root is not None else _capture_folder(args.out)
     load_before = os.getloadavg()[0]
     report = run_exact_solver_bench(root, tuple(args.exact_horizons), args.capture_seconds,
                                     args.accuracy_every, args.exact_passes)
@@ -175,7 +180,7 @@ def run_hard_solvers(args: argparse.Namespace) -> int:
         print(f"quadmpc bench solver: --capture-root {args.capture_root}: not a folder",
               file=sys.stderr)
         return 2
-    root = args.capture_root if args.capture_root is not None else args.out.with_suffix("")
+    root = args.capture_root if args.capture_root is not None else _capture_folder(args.out)
     load_before = os.getloadavg()[0]
     report = run_hard_solver_bench(root, tuple(args.hard_horizons), args.capture_seconds,
                                    args.accuracy_every, args.hard_passes,

@@ -15,7 +15,7 @@ from pathlib import Path
 from experiments.cli.arg_types import positive_int, positive_int_list
 from experiments.cli.options import add_scenario_arguments, scenario_from_args
 
-DEFAULT_SOLVERS = "osqp@hard,osqp@chip_native,riccati@chip_native,neuro@chip_native"
+DEFAULT_SOLVERS = "piqp@hard,osqp@hard,osqp@chip_native,riccati@chip_native,neuro@chip_native"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -24,8 +24,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "clarabel, piqp, riccati, kkt (the last two: chip_native only); "
                              "SOLVER@FORMULATION runs it on that formulation, a bare SOLVER on "
                              "each of --formulation. The default compares the chip with the "
-                             "strongest CPU baselines: OSQP on the hard QPs, OSQP ('as in the "
-                             "paper') and the exact riccati on the chip-native QPs, and the "
+                             "strongest CPU baselines: PIQP on the hard QPs (their best, "
+                             "docs/hard-qp-solvers.md), OSQP on both ('as in the paper') and the "
+                             "exact riccati on the chip-native QPs, and the "
                              "emulator on the chip-native QPs at its faithful default")
     parser.add_argument("--reference", default="piqp", choices=["piqp", "osqp", "clarabel", "none"],
                         help="shadow reference solving every tick's QP (none: pure speed runs)")

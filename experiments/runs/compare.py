@@ -115,9 +115,10 @@ def _row(label: str, run: SolverRun, s: dict) -> dict[str, Any]:
 
 
 def break_even(rows: list[dict], runs: list[dict]) -> list[dict[str, Any]]:
-    """For every chip-path run and every CPU-path run on the same formulation: the link bandwidth
-    at which the chip's whole tick (p50 parts) equals the CPU's whole tick p50, and the ratios of
-    their ticks and energies at the run's link (`neuro_solver.upload`)."""
+    """For every chip-path run and every CPU-path run (either formulation: a CPU on the hard QPs
+    controls the same robot; its formulation is in the pair): the link bandwidth at which the
+    chip's whole tick (p50 parts) equals the CPU's whole tick p50, and the ratios of their ticks
+    and energies at the run's link (`neuro_solver.upload`)."""
     from neuro_solver.upload import break_even_bandwidth_bytes_per_s
 
     out = []
@@ -129,12 +130,13 @@ def break_even(rows: list[dict], runs: list[dict]) -> list[dict[str, Any]]:
         sent = chip["upload_bytes"]["p50"] + chip["readout_bytes"]["p50"]
         for cpu_row in rows:
             cpu = ticks.get(cpu_row["label"])
-            if not cpu or cpu["path"] != "cpu" or cpu_row["formulation"] != chip_row["formulation"]:
+            if not cpu or cpu["path"] != "cpu":
                 continue
             bandwidth = break_even_bandwidth_bytes_per_s(
                 cpu["total_s"]["p50"], chip["host_s"]["p50"], chip["solve_s"]["p50"], int(sent),
                 chip["link"]["latency_s"])
             out.append({"chip": chip_row["label"], "cpu": cpu_row["label"],
+                        "cpu_formulation": cpu_row["formulation"],
                         "break_even_bandwidth_MBps": bandwidth / 1e6,
                         "cpu_over_chip_tick": cpu["total_s"]["p50"] / chip["total_s"]["p50"],
                         "cpu_over_chip_energy": cpu["energy_j"]["p50"] / chip["energy_j"]["p50"],

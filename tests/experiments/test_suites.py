@@ -166,8 +166,9 @@ def test_the_standard_and_budget_suites_cover_what_they_promise():
     assert max(d["initial"]["joint_noise_rad"] for d in data) >= 0.05
     assert standard.seeds == (0, 1, 2, 3, 4)
     assert [(s.solver, s.formulation) for s in standard.solvers] == [
-        ("osqp", "hard"), ("osqp", "chip_native"), ("neuro", "chip_native")]
-    assert standard.solvers[2].iterations_budget == 100  # the emulator's chip-native default
+        ("osqp", "hard"), ("piqp", "hard"), ("osqp", "chip_native"), ("riccati", "chip_native"),
+        ("neuro", "chip_native")]
+    assert standard.solvers[4].iterations_budget == 100  # the emulator's chip-native default
     budget = load_suite("budget")
     assert [s.iterations_budget for s in budget.solvers] == [55, 100, 200, 300, 1000]
     assert [s.name for s in budget.scenarios] == [s.name for s in standard.scenarios]
