@@ -38,6 +38,7 @@ def quick_run(tmp_path_factory) -> tuple[Path, dict]:
     return out, json.loads((out / "results.json").read_text())
 
 
+@pytest.mark.slow
 def test_quick_run_writes_every_output(quick_run):
     out, results = quick_run
     for name in FIGURES + ("report.md", "results.json"):
@@ -50,6 +51,7 @@ def test_quick_run_writes_every_output(quick_run):
         assert phrase in report, phrase
 
 
+@pytest.mark.slow
 def test_figure_c_plots_the_json_iterations(quick_run):
     _, results = quick_run
     c = figure_data(results)["c"]
@@ -68,6 +70,7 @@ def test_figure_c_plots_the_json_iterations(quick_run):
                 assert c[group][p]["mean"] is None
 
 
+@pytest.mark.slow
 def test_iterations_to_8_percent_recomputed_from_the_stored_trace(quick_run):
     _, results = quick_run
     for row in results["cases"]:
@@ -86,6 +89,7 @@ def test_iterations_to_8_percent_recomputed_from_the_stored_trace(quick_run):
             assert len(gap) == results["config"]["iterations"]
 
 
+@pytest.mark.slow
 def test_figure_a_is_the_mean_of_the_stored_traces(quick_run):
     _, results = quick_run
     a = figure_data(results)["a"]
@@ -95,6 +99,7 @@ def test_figure_a_is_the_mean_of_the_stored_traces(quick_run):
     np.testing.assert_allclose(a["N=25"]["float"]["std"], traces.std(axis=0))
 
 
+@pytest.mark.slow
 def test_figure_e_has_the_paper_formulas(quick_run):
     """By hand for N = 5 (24 states, 24 inputs): 6 x 24 + 5 x 24 variables + 6 x 24 rows = 408
     neurons; 24 (2 x 24 + 24) 5 + 48^2 5 + 24^2 = 8640 + 11520 + 576 = 20736 synapses."""
@@ -104,6 +109,7 @@ def test_figure_e_has_the_paper_formulas(quick_run):
     assert e["N=5"]["neurons"] == 264 + 204 + 80  # variables + eq rows + ineq rows (extension)
 
 
+@pytest.mark.slow
 def test_trace_matches_independent_solves_and_qp_metrics(quick_run):
     """The traced iterate k equals a separate solve with a budget of k iterations (same step
     sizes), and the vectorised metrics equal QP.objective / QP.relative_primal_residual."""
@@ -145,6 +151,7 @@ def test_cost_offset_recovers_the_dropped_constant():
     assert cost_offset(make_qp(sp.diags([1.0, 0.0]), np.ones(2))) is None
 
 
+@pytest.mark.slow
 def test_cost_offset_prefers_the_builders_constant(quick_run):
     """On our hard-constrained QPs the builder's objective constant is 1/2 z_ref'P z_ref, the
     value the P, q-only route computes; the benchmark takes the builder's."""

@@ -93,7 +93,7 @@ def test_warm_start_is_the_one_the_controller_used(captured):
     assert np.all(us0[:, 2:12:3].sum(axis=1) > 400.0)
 
 
-@pytest.mark.parametrize("solver_name", ["osqp", "neuro"])
+@pytest.mark.parametrize("solver_name", ["osqp", pytest.param("neuro", marks=pytest.mark.slow)])
 def test_replay_from_recorded_starts_reproduces_the_run_bit_for_bit(tmp_path, solver_name):
     from experiments.runs.solver_settings import neuro_settings
     from experiments.runs.walk import WalkConfig, run_walk
@@ -148,6 +148,7 @@ def test_export_loads_with_qp_io_and_solves_to_the_same_optimum(captured, tmp_pa
         assert c.objective == pytest.approx(b.objective, rel=1e-5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("solver_name", ["osqp", "neuro"])
 def test_two_replays_are_identical(captured, solver_name):
     from neuro_solver.settings import NeuroSettings

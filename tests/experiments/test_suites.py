@@ -232,15 +232,18 @@ def _cli(*args):
                           text=True, env={**os.environ, "MUJOCO_GL": "egl"})
 
 
-def test_the_scenarios_command_lists_and_shows():
-    listed = _cli("scenarios", "list")
-    assert listed.returncode == 0
+def test_the_scenarios_command_lists_and_shows(capsys):
+    from experiments.cli.main import main
+
+    assert main(["scenarios", "list"]) == 0
+    listed = capsys.readouterr().out
     for name in ("trot_step", "static_walk_flat", "smoke", "standard", "budget"):
-        assert name in listed.stdout
-    shown = _cli("scenarios", "show", "trot_slope_down")
-    assert shown.returncode == 0 and "angle_deg = -10.0" in shown.stdout
-    bad = _cli("scenarios", "show", "nope")
-    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "nope" in bad.stderr
+        assert name in listed
+    assert main(["scenarios", "show", "trot_slope_down"]) == 0
+    assert "angle_deg = -10.0" in capsys.readouterr().out
+    assert main(["scenarios", "show", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "nope" in err
 
 
 def test_the_suite_command_rejects_bad_input_in_one_line(tmp_path):
