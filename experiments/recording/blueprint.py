@@ -1,6 +1,6 @@
 """The default Rerun layout saved in every run recording, so `rerun run.rrd` opens readably at
 1600x900: the 3D view (camera following the base) over tabs of the gait, events and run info on
-the left; on the right, tabs of time-series grids, one tab per topic (tracking, cost and
+the left; on the right, tabs of time-series grids, one tab per topic (tracking, cost,
 violation, solver and chip, contacts), one plot per quantity with its commanded twin
 (`cmd_` keys, drawn grey) in it, and no legend over the data: each plot's title names it.
 The drawing and screenshots: docs/recording.md.
@@ -21,13 +21,19 @@ EVENTS_ENTITY = "events"
 RUN_INFO_ENTITY = "run/info"
 COMMAND_PREFIX = "cmd_"  # tracking/cmd_vx_mps is plotted with tracking/vx_mps
 # Tabs of metric groups (a scalar key's first path part), in this order; other groups get a tab each.
+# With a shadow reference a run logs 8 cost and 9 violation keys: one tab for both gave 20 plots of
+# about 70 px at 1600x900, so each has its own, and the reference solver's counters go with the
+# solver's.
 TABS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("tracking", ("tracking", "base")),
-    ("cost & violation", ("cost", "violation", "reference")),
-    ("solver & chip", ("solver", "chip")),
+    ("cost", ("cost",)),
+    ("violation", ("violation",)),
+    ("solver & chip", ("solver", "chip", "reference")),
     ("contacts", ("contact", "plan")),
 )
-GRID_COLUMNS = 2  # plots per row: at 1600x900 each is about 480 x 250 px with up to 8 in a tab
+GRID_COLUMNS = 2  # plots per row: at 1600x900 each is about 480 x 200 px with up to 8 in a tab
+WIDE_GRID_COLUMNS = 3  # for a tab of more than 8 plots: 9 give about 320 x 250 px each
+MAX_PLOTS_IN_TWO_COLUMNS = 8
 
 
 def metric_group(key: str) -> str:
@@ -70,8 +76,9 @@ def build_blueprint(scalar_keys: Iterable[str]) -> rrb.Blueprint:
     for name, members in tabs:
         keys = [k for g in members for k in groups.get(g, [])]
         if keys:
-            series_tabs.append(rrb.Grid(*[_view(t, ks) for t, ks in plots(keys)],
-                                        grid_columns=GRID_COLUMNS, name=name))
+            views = [_view(t, ks) for t, ks in plots(keys)]
+            columns = GRID_COLUMNS if len(views) <= MAX_PLOTS_IN_TWO_COLUMNS else WIDE_GRID_COLUMNS
+            series_tabs.append(rrb.Grid(*views, grid_columns=columns, name=name))
     if not series_tabs:
         series_tabs.append(rrb.TimeSeriesView(origin=f"/{METRICS_ROOT}", name="metrics"))
 
@@ -82,7 +89,8 @@ def build_blueprint(scalar_keys: Iterable[str]) -> rrb.Blueprint:
         rrb.TextLogView(origin=f"/{EVENTS_ENTITY}", name="events"),
         rrb.TextDocumentView(origin=f"/{RUN_INFO_ENTITY}", name="run info"),
     )
-    left = rrb.Vertical(spatial, bottom, row_shares=[3, 2])
+    # half the height for the gait: its eight rows (measured and planned, four feet) fit at 900 px
+    left = rrb.Vertical(spatial, bottom, row_shares=[1, 1])
     right = rrb.Tabs(*series_tabs)
     return rrb.Blueprint(
         rrb.Horizontal(left, right, column_shares=[2, 3]),
