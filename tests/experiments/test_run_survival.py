@@ -155,7 +155,7 @@ WALK_BAD_INPUTS = [
     (["--push", "0.5,0.1,nan,0,0"], "--push 0.5,0.1,nan,0,0: push force must be 3 finite numbers"),
     (["--push", "nan,0.1,0,0,0"], "--push nan,0.1,0,0,0: push needs finite start_s"),
     (["--osqp-eps", "nan"], "argument --osqp-eps: must be a finite number"),
-    (["--iterations", "0"], "argument --iterations: must be an integer >= 1"),
+    (["--iterations", "0"], "argument --iterations: must be an integer in [1, 10000000], got '0'"),
 ]
 
 
