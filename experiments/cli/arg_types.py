@@ -19,6 +19,8 @@ def _float(text: str) -> float:
 
 
 def _int(text: str) -> int:
+    if len(text) > 40:  # int() of a huge digit string is slow and the value out of every range
+        raise argparse.ArgumentTypeError(f"{text[:20]!r}... is not an integer of at most 40 digits")
     try:
         return int(text)
     except ValueError:
@@ -62,6 +64,18 @@ def nonnegative_int(text: str) -> int:
     return value
 
 
+def bounded_int(low: int, high: int):
+    """A converter for integers in [low, high] (a size-like option's documented bound)."""
+    def convert(text: str) -> int:
+        value = _int(text)
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be an integer in [{low}, {high}], got {text!r}")
+        return value
+
+    convert.__name__ = f"integer in [{low}, {high}]"
+    return convert
+
+
 def positive_int_list(text: str) -> tuple[int, ...]:
     """Comma-separated integers >= 1 ("20,55,100"), at least one."""
     parts = [p.strip() for p in text.split(",") if p.strip()]
@@ -79,9 +93,19 @@ def positive_int_list(text: str) -> tuple[int, ...]:
 DEFAULT_MAX_FILE_MB = 1024.0  # qp.npz_archive.DEFAULT_MAX_FILE_BYTES, in MiB
 
 
+MAX_FILE_MB = float(2**20)  # 1 TiB: beyond any QP file, and within an int of bytes
+
+
+def _file_mb(text: str) -> float:
+    value = positive_float(text)
+    if value > MAX_FILE_MB:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_FILE_MB:g} (1 TiB), got {text!r}")
+    return value
+
+
 def add_max_file_argument(parser: argparse.ArgumentParser) -> None:
     """`--max-file-mb`: the limit on what a QP file may inflate to, checked before reading it."""
-    parser.add_argument("--max-file-mb", type=positive_float, default=DEFAULT_MAX_FILE_MB,
+    parser.add_argument("--max-file-mb", type=_file_mb, default=DEFAULT_MAX_FILE_MB,
                         help="refuse a QP file whose members inflate to more than this many MiB "
                              "(checked from the archive's directory before anything is read)")
 
