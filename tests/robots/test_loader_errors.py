@@ -16,6 +16,7 @@ from robots.exceptions import RobotFileError, RobotModelError, RobotModelMismatc
 
 SOURCE = DEFAULT_MJCF_PATH.read_text()
 LF_FOOT_SITE = '<site name="LF_FOOT" pos="0.08795 0.01305 -0.31547" size="0.01"/>'
+LF_FOOT_GEOM = '<geom name="LF_FOOT_GEOM" class="foot" pos="0.08795 0.01305 -0.31547"/>'
 IMU_SITE = '<site name="imu" pos="0 0 0" size="0.01"/>'
 LF_LEG_START = '      <body name="LF_HIP"'
 RF_LEG_START = '      <body name="RF_HIP"'
@@ -65,9 +66,46 @@ def test_unparsable_xml(tmp_path):
     assert "XML" in str(info.value)
 
 
-def test_missing_foot_site(tmp_path):
+def test_missing_foot_site_is_added_at_the_foot_sphere(tmp_path):
+    """The loader finds the foot by its geom: a file without the site gets one, in both libraries,
+    at the sphere's centre (where the shipped file has its own)."""
     path = _write(tmp_path, _edit(SOURCE, LF_FOOT_SITE, ""))
-    with pytest.raises(RobotFileError, match="'LF_FOOT' is missing") as info:
+    robot = load_robot(path)
+    shipped = load_robot()
+    assert robot.additions.foot_sites == (("LF_SHANK", "LF_FOOT", (0.08795, 0.01305, -0.31547)),)
+    data, ref = mujoco.MjData(robot.mj_model), mujoco.MjData(shipped.mj_model)
+    data.qpos[:] = shipped.keyframe_qpos("standing")
+    ref.qpos[:] = shipped.keyframe_qpos("standing")
+    mujoco.mj_kinematics(robot.mj_model, data)
+    mujoco.mj_kinematics(shipped.mj_model, ref)
+    gap = data.site_xpos[list(robot.foot_site_ids)] - ref.site_xpos[list(shipped.foot_site_ids)]
+    assert abs(gap).max() < 1e-12
+
+
+def test_missing_foot_geom(tmp_path):
+    path = _write(tmp_path, _edit(SOURCE, LF_FOOT_GEOM, ""))
+    with pytest.raises(RobotModelError, match="has no foot: no colliding sphere geom on body "
+                                              "'LF_SHANK'") as info:
+        load_robot(path)
+    assert str(path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_two_legs(tmp_path):
+    text = _without_keyframes(SOURCE)
+    for leg in ("LH", "RH"):
+        start = text.index(f'      <body name="{leg}_HIP"')
+        end = (text.index('      <body name="RH_HIP"') if leg == "LH"
+               else text.index("    </body>\n  </worldbody>"))
+        text = text[:start] + text[end:]
+        text = "\n".join(line for line in text.splitlines() if f'joint="{leg}_' not in line) + "\n"
+    with pytest.raises(RobotModelError, match=r"found 2 leg\(s\) below the base .*needs 4") as info:
+        load_robot(_write(tmp_path, text))
+    assert "\n" not in str(info.value)
+
+
+def test_no_floating_base(tmp_path):
+    path = _write(tmp_path, _edit(_without_keyframes(SOURCE), '<freejoint name="root"/>', ""))
+    with pytest.raises(RobotModelError, match="no floating base") as info:
         load_robot(path)
     assert str(path) in str(info.value)
 
@@ -137,6 +175,6 @@ def test_joint_without_actuator(tmp_path):
     path = _write(
         tmp_path, _edit(SOURCE, '<motor name="RH_KFE" joint="RH_KFE" ctrlrange="-80 80"/>', "")
     )
-    with pytest.raises(RobotModelError, match=r"joints without an actuator: \['RH_KFE'\]") as info:
+    with pytest.raises(RobotModelError, match=r"joint 'RH_KFE' has no actuator") as info:
         load_robot(path)
     assert str(path) in str(info.value)
