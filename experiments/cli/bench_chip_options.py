@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments.cli.options import add_scenario_arguments, scenario_from_args
+from experiments.cli.options import add_scenario_arguments, robot_from_args, scenario_from_args
 
 
 def _common(parser: argparse.ArgumentParser, out: str) -> None:
@@ -48,7 +48,7 @@ def _config(args: argparse.Namespace):
 
     mpc, loop, command = scenario_from_args(args)
     scenario = WalkConfig(mpc=mpc, loop=loop, command=command, record=not args.no_record,
-                          progress=not args.no_progress)
+                          progress=not args.no_progress, robot_path=robot_from_args(args).path)
     return ChipOptionsConfig(scenario=scenario, formulation=args.formulation,
                              iterations=args.iterations, reference=args.reference,
                              output_dir=args.out)

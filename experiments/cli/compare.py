@@ -13,7 +13,7 @@ import argparse
 from pathlib import Path
 
 from experiments.cli.arg_types import positive_int, positive_int_list
-from experiments.cli.options import add_scenario_arguments, scenario_from_args
+from experiments.cli.options import add_scenario_arguments, robot_from_args, scenario_from_args
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
                           f"folder of its label)")
     prepare_output_dir(args.out, option="--out")
     scenario = WalkConfig(mpc=mpc, loop=loop, command=command, record=not args.no_record,
-                          progress=not args.no_progress)
+                          progress=not args.no_progress, robot_path=robot_from_args(args).path)
     config = CompareConfig(scenario=scenario, solvers=runs, reference=args.reference,
                            output_dir=args.out)
     combined = run_compare(config)

@@ -45,9 +45,17 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, many_formulations: b
     """What the robot is asked to do, and how it is run (`many_formulations`: --formulation
     takes a comma-separated list, for compare)."""
     g = parser.add_argument_group("scenario")
+    g.add_argument("--robot", default="anymal_like", metavar="NAME|FILE.xml",
+                   help="the robot: a built-in name (anymal_like, go1, go2, aliengo, b2, a2, "
+                        "hyqreal1, hyqreal2, mini_cheetah, spot, pegasus; all but anymal_like "
+                        "need quadmpc[robots]) or an MJCF file with a floating base and four "
+                        "3-joint legs; the controller's parameters are derived from it "
+                        "(docs/robots.md)")
     g.add_argument("--gait", default="trot", choices=["trot", "pace", "bound", "static_walk", "stand"],
                    help="contact schedule (mpc.gait)")
-    g.add_argument("--vx", type=finite_float, default=0.5, help="forward velocity command [m/s]")
+    g.add_argument("--vx", type=finite_float, default=None,
+                   help="forward velocity command [m/s] (default: 0.5 on anymal_like, the same "
+                        "Froude number on another robot)")
     g.add_argument("--vy", type=finite_float, default=0.0, help="lateral velocity command [m/s]")
     g.add_argument("--yaw-rate", type=finite_float, default=0.0, help="yaw rate command [rad/s]")
     g.add_argument("--command-profile", default=None, metavar="T:VX,VY,WZ;...",
@@ -78,49 +86,73 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, many_formulations: b
     m.add_argument("--mpc-hz", type=positive_float, default=50.0, help="MPC rate [Hz]")
     m.add_argument("--physics-dt", type=positive_float, default=0.001, help="MuJoCo step [s]")
     m.add_argument("--mu", type=positive_float, default=0.5, help="friction coefficient of the MPC's cone")
-    m.add_argument("--kp", type=nonnegative_float, default=150.0, help="joint PD stiffness [N m/rad]")
-    m.add_argument("--kd", type=nonnegative_float, default=4.0, help="joint PD damping [N m s/rad]")
+    m.add_argument("--kp", type=nonnegative_float, default=None,
+                   help="joint PD stiffness [N m/rad] (default: 150 on anymal_like, scaled with "
+                        "the legs' inertia on another robot)")
+    m.add_argument("--kd", type=nonnegative_float, default=None,
+                   help="joint PD damping [N m s/rad] (default: 4 on anymal_like, scaled likewise)")
     o = parser.add_argument_group("output")
     o.add_argument("--no-record", action="store_true", help="do not write a Rerun recording")
     o.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
+def robot_from_args(args: argparse.Namespace):
+    """(robot path, `mpc.robot_parameters.RobotParameters`) of --robot, derived once per args.
+
+    Raises:
+        ConfigError: naming --robot and what is wrong with the robot (one line).
+    """
+    cached = getattr(args, "_robot_choice", None)
+    if cached is not None and cached[0] == args.robot:
+        return cached[1]
+    from experiments.runs.robot_choice import robot_choice
+
+    choice = robot_choice(getattr(args, "robot", "anymal_like"), option="--robot")
+    args._robot_choice = (args.robot, choice)
+    return choice
+
+
 def scenario_from_args(args: argparse.Namespace):
-    """(MpcConfig, LoopConfig, CommandProfile) from parsed options; errors name the option.
+    """(MpcConfig, LoopConfig, CommandProfile) from parsed options, the defaults the robot's
+    derived parameters (`robot_from_args`); errors name the option.
 
     Raises:
         ConfigError: naming the option(s) whose value the configuration rejects.
     """
+    from experiments.runs.robot_choice import robot_loop_fields, robot_mpc_fields
     from mpc.controller import MpcConfig
-    from mpc.gait import make_gait
     from mpc.reference import CommandProfile, VelocityCommand, parse_command_profile
     from sim.closed_loop import LoopConfig
     from sim.disturbances import parse_push
     from sim.exceptions import SimConfigError
     from sim.low_level import JointPdGains
 
+    params = robot_from_args(args).parameters
+    vx = params.speed_mps if args.vx is None else args.vx
     if args.command_profile:
         with naming("--command-profile"):
             command = parse_command_profile(args.command_profile)
     else:
         with naming("--vx/--vy/--yaw-rate"):
-            command = CommandProfile.constant(VelocityCommand(args.vx, args.vy, args.yaw_rate))
+            command = CommandProfile.constant(VelocityCommand(vx, args.vy, args.yaw_rate))
     with naming("--horizon/--stage-dt/--mu/--gait/--formulation"):
         mpc = MpcConfig(horizon=args.horizon, stage_dt_s=args.stage_dt, friction_coefficient=args.mu,
-                        gait=make_gait(args.gait), formulation=args.formulation,
+                        gait=params.gait(args.gait), formulation=args.formulation,
                         linearization=args.linearization,
-                        project_foot_velocities=not args.foot_velocity_rows)
+                        project_foot_velocities=not args.foot_velocity_rows,
+                        **robot_mpc_fields(params))
     pushes = []
     for text in args.push:
         with naming(f"--push {text}"):
             pushes.append(parse_push(text))
     with naming("--kp/--kd"):
-        gains = JointPdGains(args.kp, args.kd)
+        gains = JointPdGains(params.kp_nm_per_rad if args.kp is None else args.kp,
+                             params.kd_nms_per_rad if args.kd is None else args.kd)
     try:
         loop = LoopConfig(duration_s=args.duration, physics_dt_s=args.physics_dt,
                           mpc_rate_hz=args.mpc_hz, pushes=tuple(pushes),
                           seed=args.seed, initial_joint_noise_rad=args.initial_joint_noise,
-                          gains=gains)
+                          gains=gains, **robot_loop_fields(params))
     except SimConfigError as exc:
         options = "/".join(LOOP_FIELD_OPTIONS[f] for f in exc.fields if f in LOOP_FIELD_OPTIONS)
         with naming(options or "scenario"):

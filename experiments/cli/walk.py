@@ -99,7 +99,7 @@ def capture_layouts_from_args(args: argparse.Namespace) -> tuple[str, ...]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from experiments.cli.options import check_solver_formulation, naming
+    from experiments.cli.options import check_solver_formulation, naming, robot_from_args
     from experiments.outputs import prepare_output_dir
     from experiments.runs.walk import WalkConfig, run_walk
 
@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
     config = WalkConfig(mpc=mpc, loop=loop, command=command, solver=args.solver,
                         solver_settings=settings, output_dir=args.out, record=not args.no_record,
                         progress=not args.no_progress, name=f"walk-{args.solver}",
-                        reference=args.reference)
+                        reference=args.reference, robot_path=robot_from_args(args).path)
     # everything is validated: now check where the outputs go, before anything runs
     prepare_output_dir(args.out, option="--out")
     hooks = ()

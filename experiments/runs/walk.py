@@ -153,7 +153,8 @@ def run_walk(config: WalkConfig, extra_hooks: tuple = (), extra_scalars=None) ->
             summary["sanitized_linearization_stages"] = controller.sanitized_stages
             summary["damped_projection_stages"] = controller.formulation.counters().get(
                 "damped_projection_stages", 0)
-            summary.update({"solver": config.solver, "horizon": config.mpc.horizon,
+            summary.update({"robot": robot.name, "solver": config.solver,
+                            "horizon": config.mpc.horizon,
                             "formulation": config.mpc.formulation,
                             "stage_dt_s": config.mpc.stage_dt_s, "gait": config.mpc.gait.name,
                             "name": config.name, "provenance": prov, "config": config_json,

@@ -13,8 +13,9 @@ from typing import Any
 
 from experiments.exceptions import ExperimentError
 
-SCENARIO_KEYS = ("name", "description", "gait", "terrain", "command", "pushes", "duration_s",
-                 "initial", "friction", "seeds")
+SCENARIO_KEYS = ("name", "description", "robot", "gait", "terrain", "command", "pushes",
+                 "duration_s", "initial", "friction", "seeds")
+DEFAULT_ROBOT = "anymal_like"
 COMMAND_KEYS = ("vx_mps", "vy_mps", "yaw_rate_radps", "profile", "ramp_s")
 PUSH_KEYS = ("start_s", "duration_s", "force_n")
 INITIAL_KEYS = ("joint_noise_rad",)
@@ -75,7 +76,8 @@ class Scenario:
         """The canonical form as TOML (what `quadmpc scenarios show` prints)."""
         d = self.data
         lines = [f"name = {_toml(d['name'])}", f"description = {_toml(d['description'])}",
-                 f"duration_s = {_toml(d['duration_s'])}", f"friction = {_toml(d['friction'])}",
+                 f"robot = {_toml(d['robot'])}", f"duration_s = {_toml(d['duration_s'])}",
+                 f"friction = {_toml(d['friction'])}",
                  f"seeds = {_toml(d['seeds'])}", "", "[gait]"]
         lines += [f"{k} = {_toml(v)}" for k, v in d["gait"].items()]
         lines += ["", "[terrain]"] + [f"{k} = {_toml(v)}" for k, v in d["terrain"].items()]
@@ -188,9 +190,14 @@ def parse_scenario(data: dict[str, Any], source: str) -> Scenario:
     if not isinstance(initial, dict):
         raise ScenarioError(f"{source}: initial must be a table")
     _unknown(f"{source} [initial]", initial, INITIAL_KEYS)
+    robot = data.get("robot", DEFAULT_ROBOT)
+    if not isinstance(robot, str) or not robot:
+        raise ScenarioError(f"{source}: robot must be a built-in robot's name or an MJCF file, "
+                            f"got {robot!r}")
     canonical = {
         "name": name,
         "description": str(data.get("description", "")),
+        "robot": robot,
         "duration_s": _number(source, "duration_s", data.get("duration_s", 10.0), positive=True),
         "friction": _number(source, "friction", data.get("friction", 0.5), positive=True),
         "seeds": list(parse_seeds(source, data.get("seeds", [0]))),
@@ -217,30 +224,62 @@ def load_scenario_file(path: Path) -> Scenario:
 def walk_config(scenario: Scenario, *, seed: int, solver: str, solver_settings: Any,
                 formulation: str, output_dir: Path, record: bool, reference: str,
                 duration_s: float | None = None, name: str | None = None):
-    """The `WalkConfig` of one run of the scenario."""
+    """The `WalkConfig` of one run of the scenario. Its numbers are written for our robot: on
+    another (`robot`) the gait period and the commanded speeds keep the Froude number, the push
+    forces the fraction of the weight and the step heights and roughness the fraction of the leg
+    length (`mpc.robot_parameters`; docs/robots.md)."""
+    from experiments.runs.robot_choice import robot_choice, robot_loop_fields, robot_mpc_fields
     from experiments.runs.walk import WalkConfig
     from mpc.controller import MpcConfig
-    from mpc.gait import make_gait
-    from mpc.reference import CommandProfile, VelocityCommand
+    from mpc.reference import CommandProfile
     from sim.closed_loop import LoopConfig
     from sim.disturbances import Push
+    from sim.low_level import JointPdGains
     from sim.terrain import make_terrain
 
     d = scenario.data
+    choice = robot_choice(d.get("robot", DEFAULT_ROBOT), option=f"scenario {scenario.name}: robot")
+    params = choice.parameters
     gait_params = {k: v for k, v in d["gait"].items() if k != "name"}
-    gait = make_gait(d["gait"]["name"], **gait_params)
-    terrain_params = {k: v for k, v in d["terrain"].items() if k != "kind"}
+    gait = params.gait(d["gait"]["name"], **gait_params)
+    terrain_params = scaled_terrain_params(params, {k: v for k, v in d["terrain"].items()
+                                                    if k != "kind"})
     terrain = None if d["terrain"]["kind"] == "flat" else make_terrain(d["terrain"]["kind"],
                                                                        **terrain_params)
     command = CommandProfile(tuple(r[0] for r in d["command"]["profile"]),
-                             tuple(VelocityCommand(*r[1:]) for r in d["command"]["profile"]),
+                             tuple(scaled_command(params, *r[1:]) for r in d["command"]["profile"]),
                              d["command"]["ramp_s"])
-    pushes = tuple(Push(p["start_s"], p["duration_s"], tuple(p["force_n"])) for p in d["pushes"])
+    pushes = tuple(Push(p["start_s"], p["duration_s"],
+                        tuple(params.scaled_force_n(f) for f in p["force_n"])) for p in d["pushes"])
     loop = LoopConfig(duration_s=d["duration_s"] if duration_s is None else duration_s,
                       pushes=pushes, seed=seed,
-                      initial_joint_noise_rad=d["initial"]["joint_noise_rad"])
-    mpc = MpcConfig(gait=gait, friction_coefficient=d["friction"], formulation=formulation)
+                      initial_joint_noise_rad=d["initial"]["joint_noise_rad"],
+                      gains=JointPdGains(params.kp_nm_per_rad, params.kd_nms_per_rad),
+                      **robot_loop_fields(params))
+    mpc = MpcConfig(gait=gait, friction_coefficient=d["friction"], formulation=formulation,
+                    **robot_mpc_fields(params))
     return WalkConfig(mpc=mpc, loop=loop, command=command, solver=solver,
                       solver_settings=solver_settings, output_dir=Path(output_dir), record=record,
                       progress=False, name=name or scenario.name, reference=reference,
-                      terrain=terrain)
+                      terrain=terrain, robot_path=choice.path)
+
+
+SCALED_TERRAIN_HEIGHTS = ("step_height_m", "amplitude_m")
+
+
+def scaled_terrain_params(params: Any, terrain_params: dict[str, Any]) -> dict[str, Any]:
+    """Terrain heights (a step, the roughness) as the same fraction of the robot's leg length;
+    lengths along the ground and slopes stay as written."""
+    return {k: params.scaled_length_m(v) if k in SCALED_TERRAIN_HEIGHTS else v
+            for k, v in terrain_params.items()}
+
+
+def scaled_command(params: Any, vx_mps: float, vy_mps: float, yaw_rate_radps: float):
+    """A command written for our robot at the same Froude number on this one (speeds x sqrt
+    lambda, the yaw rate / sqrt lambda; exactly the written command on our robot)."""
+    from mpc.reference import VelocityCommand
+
+    if params.time_ratio == 1.0:
+        return VelocityCommand(vx_mps, vy_mps, yaw_rate_radps)
+    return VelocityCommand(params.scaled_speed_mps(vx_mps), params.scaled_speed_mps(vy_mps),
+                           yaw_rate_radps / params.time_ratio)

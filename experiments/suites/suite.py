@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.suites.scenario import (
+    DEFAULT_ROBOT,
     Scenario,
     ScenarioError,
     _number,
@@ -135,6 +136,8 @@ class Cell:
         scenario = self.scenario.as_dict()
         for k in ("name", "description", "seeds"):
             scenario.pop(k)
+        if scenario.get("robot") == DEFAULT_ROBOT:  # cells run before robots were a key keep
+            scenario.pop("robot")                   # their hashes
         scenario["duration_s"] = self.duration_s
         from experiments.runs.provenance import to_jsonable
 
