@@ -49,9 +49,9 @@ class Robot:
     as OP_FRAMEs), with index maps: joint i (of `joint_names`, legs LF, RF, LH, RH, each hip to
     knee) sits at `mj_qpos_index[i]` / `mj_qvel_index[i]` in MuJoCo's qpos / qvel and
     `pin_q_index[i]` / `pin_v_index[i]` in Pinocchio's q / v, and is driven by actuator
-    `actuator_for_joint[i]`; the feet (LF, RF, LH, RH) are MuJoCo sites `foot_site_ids` and
-    Pinocchio frames `foot_frame_ids`; `legs` says what `robots.legs` found; `name` is the
-    built-in name or the file's stem."""
+    `actuator_for_joint[i]` (joint ranges: +-inf where the file leaves a joint unlimited); the
+    feet (LF, RF, LH, RH) are MuJoCo sites `foot_site_ids` and Pinocchio frames `foot_frame_ids`;
+    `legs` says what `robots.legs` found; `name` is the built-in name or the file's stem."""
 
     path: Path
     mj_model: mujoco.MjModel
@@ -235,8 +235,10 @@ def load_robot(path: str | Path = DEFAULT_MJCF_PATH) -> Robot:
         foot_site_ids=tuple(int(i) for i in foot_site_ids),
         foot_frame_ids=tuple(int(i) for i in foot_frame_ids),
         total_mass_kg=mass_mj,
-        joint_lower_rad=np.array([mj_model.jnt_range[j, 0] for j in leg_joints]),
-        joint_upper_rad=np.array([mj_model.jnt_range[j, 1] for j in leg_joints]),
+        joint_lower_rad=np.array([mj_model.jnt_range[j, 0] if mj_model.jnt_limited[j] else -np.inf
+                                  for j in leg_joints]),
+        joint_upper_rad=np.array([mj_model.jnt_range[j, 1] if mj_model.jnt_limited[j] else np.inf
+                                  for j in leg_joints]),
         name=name,
         legs=legs,
         additions=additions,
