@@ -18,7 +18,7 @@ import pinocchio as pin
 
 from robots.exceptions import RobotFileError, RobotModelError, RobotModelMismatchError
 from robots.legs import LEG_NAMES, Leg, find_legs, leg_length_m
-from robots.registry import BUILTIN_ROBOTS, DEFAULT_MJCF_PATH, resolve_robot
+from robots.registry import BUILTIN_ROBOTS, DEFAULT_MJCF_PATH, resolve_robot  # noqa: F401
 from robots.standing import STANDING_KEYFRAME, standing_qpos
 
 FOOT_SITE_NAMES: tuple[str, ...] = tuple(f"{leg}_FOOT" for leg in LEG_NAMES)
@@ -163,10 +163,7 @@ def load_robot(path: str | Path = DEFAULT_MJCF_PATH) -> Robot:
             missing: a floating base, four 3-joint legs, an actuator, a foot).
         RobotModelMismatchError: foot sites, joints or masses differ between the libraries.
     """
-    name, path = resolve_robot(path) if str(path) in BUILTIN_ROBOTS else (Path(path).stem,
-                                                                             Path(path))
-    if not path.is_file():
-        raise RobotFileError(f"{path}: robot MJCF file not found")
+    name, path = resolve_robot(path)
     if _INCLUDE.search(_COMMENT.sub("", path.read_text(errors="replace"))):
         raise RobotFileError(
             f"{path}: uses <include>, which Pinocchio's MJCF parser skips silently; keep the robot "
