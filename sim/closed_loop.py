@@ -103,6 +103,20 @@ class LoopConfig:
         return int(math.ceil(self.duration_s * self.mpc_rate_hz - 1e-9))
 
 
+def tick_references(plan: Plan, t0_s: float, physics_dt_s: float, n_steps: int) -> TickReferences:
+    """Per physics step of a tick from t0_s: joint angle and velocity references, planned forces
+    and stance flags (angles interpolated between stages, velocities and forces held per stage;
+    `sim.closed_loop_loops.step_references`)."""
+    refs = TickReferences(np.empty((n_steps, ix.N_JOINTS)), np.empty((n_steps, ix.N_JOINTS)),
+                          np.empty((n_steps, ix.N_FEET, 3)),
+                          np.empty((n_steps, ix.N_FEET), dtype=bool))
+    closed_loop_loops.step_references(
+        t0_s, physics_dt_s, plan.time_s, plan.stage_dt_s, plan.xs, plan.us, plan.contact,
+        ix.JOINTS.start, ix.JOINT_VEL.start, ix.FORCES.start, refs.q_ref_rad, refs.qd_ref_radps,
+        refs.forces_world_n, refs.stance)
+    return refs
+
+
 class ClosedLoop:
     """`reset(seed)`, then `step()` one MPC tick at a time, or `run()` to the end; tick hooks
     observe every tick and the end (through a read-only `LoopView`), physics hooks act on every
@@ -187,17 +201,7 @@ class ClosedLoop:
 
     # ---- low-level control -------------------------------------------------------------------
     def _tick_references(self, plan: Plan, t0_s: float, n_steps: int) -> TickReferences:
-        """Per physics step of this tick: joint angle and velocity references, planned forces
-        and stance flags (angles interpolated between stages, velocities and forces held per
-        stage; `sim.closed_loop_loops.step_references`)."""
-        refs = TickReferences(np.empty((n_steps, ix.N_JOINTS)), np.empty((n_steps, ix.N_JOINTS)),
-                              np.empty((n_steps, ix.N_FEET, 3)),
-                              np.empty((n_steps, ix.N_FEET), dtype=bool))
-        closed_loop_loops.step_references(
-            t0_s, self.config.physics_dt_s, plan.time_s, plan.stage_dt_s, plan.xs, plan.us,
-            plan.contact, ix.JOINTS.start, ix.JOINT_VEL.start, ix.FORCES.start, refs.q_ref_rad,
-            refs.qd_ref_radps, refs.forces_world_n, refs.stance)
-        return refs
+        return tick_references(plan, t0_s, self.config.physics_dt_s, n_steps)
 
     def _stepper_for_this_tick(self) -> PhysicsStepper:
         """The stepper, left for the per-step one for good once the arena is past its share:
