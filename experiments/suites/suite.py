@@ -23,7 +23,7 @@ from experiments.suites.scenario import (
     parse_seeds,
 )
 
-SUITE_KEYS = ("name", "description", "scenarios", "seeds", "duration_s", "reference",
+SUITE_KEYS = ("name", "description", "scenarios", "robots", "seeds", "duration_s", "reference",
               "reference_every_n_ticks", "cell_timeout_s", "solvers")
 SOLVER_KEYS = ("label", "solver", "formulation", "settings")
 SOLVER_SETTINGS = {"osqp": ("eps", "max_iter"), "neuro": ("iterations", "precision"),
@@ -266,6 +266,22 @@ def _resolve_scenarios(entries: Any, base_dir: Path, where: str, seen_suites: tu
     return out
 
 
+def _per_robot(scenarios: list[Scenario], robots: Any, where: str) -> list[Scenario]:
+    """Each scenario once per robot, named ROBOT-SCENARIO, with its `robot` key set (the robot
+    scales the scenario's numbers when it runs: `scenario.walk_config`)."""
+    if (not isinstance(robots, list) or not robots
+            or not all(isinstance(r, str) and r for r in robots) or len(set(robots)) != len(robots)):
+        raise ScenarioError(f"{where}: robots must be a non-empty list of distinct robot names or "
+                            f"files, got {robots!r}")
+    out = []
+    for robot in robots:
+        tag = Path(robot).stem if robot.endswith(".xml") else robot
+        for scenario in scenarios:
+            data = {**scenario.as_dict(), "robot": robot, "name": f"{tag}-{scenario.name}"}
+            out.append(Scenario(name=data["name"], data=data))
+    return out
+
+
 def parse_suite(data: dict[str, Any], source: str, base_dir: Path) -> Suite:
     """A Suite from a parsed TOML table (scenario files resolved against base_dir); ScenarioError
     names the source and the key."""
@@ -274,6 +290,8 @@ def parse_suite(data: dict[str, Any], source: str, base_dir: Path) -> Suite:
     if not isinstance(name, str) or not name:
         raise ScenarioError(f"{source}: name must be a non-empty string, got {name!r}")
     scenarios = _resolve_scenarios(data.get("scenarios"), base_dir, source, (name,))
+    if "robots" in data:
+        scenarios = _per_robot(scenarios, data["robots"], source)
     solvers_data = data.get("solvers")
     if not isinstance(solvers_data, list) or not solvers_data:
         raise ScenarioError(f"{source}: needs at least one [[solvers]] table")
@@ -303,7 +321,7 @@ def parse_suite(data: dict[str, Any], source: str, base_dir: Path) -> Suite:
 def load_suite(name_or_path: str | Path) -> Suite:
     """A suite file, or a built-in suite by name."""
     path = Path(name_or_path)
-    if not path.suffix and not path.exists():
+    if not path.suffix and not path.is_file():  # a name (a folder of that name is no suite)
         path = builtin_suite_path(str(name_or_path))
     try:
         data = tomllib.loads(path.read_text())
