@@ -37,18 +37,17 @@ class _CpuClock:
 
 
 def _walk_config(horizon: int, duration_s: float, solver: str, out_dir: Path, record: bool,
-                 formulation: str, repeat: int) -> Any:
+                 formulation: str, repeat: int, robot: str = "anymal_like") -> Any:
+    from experiments.runs.robot_choice import robot_choice, robot_walk_config
     from experiments.runs.solver_settings import neuro_settings, osqp_settings
-    from experiments.runs.walk import WalkConfig
-    from mpc.controller import MpcConfig
-    from sim.closed_loop import LoopConfig
 
     settings = (osqp_settings(formulation=formulation) if solver == "osqp"
                 else neuro_settings(solver, formulation=formulation))
-    return WalkConfig(mpc=MpcConfig(horizon=horizon, formulation=formulation),
-                      loop=LoopConfig(duration_s=duration_s), solver=solver,
-                      solver_settings=settings, output_dir=out_dir / f"N{horizon}-{repeat}",
-                      record=record, progress=False, name=f"bench-loop-N{horizon}")
+    return robot_walk_config(robot_choice(robot, option="--robot"),
+                             mpc={"horizon": horizon, "formulation": formulation},
+                             loop={"duration_s": duration_s}, solver=solver,
+                             solver_settings=settings, output_dir=out_dir / f"N{horizon}-{repeat}",
+                             record=record, progress=False, name=f"bench-loop-N{horizon}")
 
 
 def _run_figures(horizon: int, ticks: Any, summary: dict[str, Any], cpu_s: float,
@@ -76,11 +75,11 @@ def _run_figures(horizon: int, ticks: Any, summary: dict[str, Any], cpu_s: float
 
 
 def _one_run(horizon: int, duration_s: float, solver: str, out_dir: Path, record: bool,
-             formulation: str, repeat: int) -> dict[str, Any]:
+             formulation: str, repeat: int, robot: str = "anymal_like") -> dict[str, Any]:
     """One run (`run_walk`, with its recording when asked)."""
     from experiments.runs.walk import run_walk
 
-    config = _walk_config(horizon, duration_s, solver, out_dir, record, formulation, repeat)
+    config = _walk_config(horizon, duration_s, solver, out_dir, record, formulation, repeat, robot)
     clock = _CpuClock()
     result = run_walk(config, extra_hooks=(clock,))
     cpu_s = (clock.end - clock.first) if clock.first is not None and clock.end is not None else 0.0
@@ -105,7 +104,8 @@ def medians(runs: list[dict[str, Any]]) -> dict[str, float]:
 
 
 def bench_loop(horizons: list[int], duration_s: float, solver: str, out_dir: Path,
-               record: bool = True, repeats: int = 1, formulation: str = "hard") -> dict[str, Any]:
+               record: bool = True, repeats: int = 1, formulation: str = "hard",
+               robot: str = "anymal_like") -> dict[str, Any]:
     """Run the default walk per horizon and repeat and collect the per-phase tick times."""
     from experiments.runs.provenance import provenance
 
@@ -113,11 +113,11 @@ def bench_loop(horizons: list[int], duration_s: float, solver: str, out_dir: Pat
     for n in horizons:
         runs = []
         for rep in range(repeats):
-            run = _one_run(n, duration_s, solver, out_dir, record, formulation, rep)
+            run = _one_run(n, duration_s, solver, out_dir, record, formulation, rep, robot)
             run["repeat"] = rep
             runs.append(run)
         rows.append({"horizon": n, "runs": runs, "medians": medians(runs)})
-    return {"benchmark": "loop", "solver": solver, "formulation": formulation,
+    return {"benchmark": "loop", "robot": robot, "solver": solver, "formulation": formulation,
             "duration_s": duration_s, "record": record, "repeats": repeats, "rows": rows,
             "provenance": provenance(0)}
 

@@ -26,6 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="riccati, kkt: --formulation chip_native only")
     parser.add_argument("--formulation", default="hard", choices=["hard", "chip_native"],
                         help="the MPC's QP formulation")
+    parser.add_argument("--robot", default="anymal_like", metavar="NAME|FILE.xml",
+                        help="the robot (as walk --robot; not with --baseline)")
     parser.add_argument("--repeats", type=positive_int, default=3,
                         help="runs per horizon (the figures are their medians)")
     parser.add_argument("--out", type=Path, default=Path("runs/bench_loop"),
@@ -39,10 +41,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from experiments.cli.options import check_solver_formulation
+    from experiments.exceptions import ConfigError
     from experiments.outputs import prepare_output_dir, write_json
     from experiments.runs.provenance import to_jsonable
+    from experiments.runs.robot_choice import robot_choice
 
     check_solver_formulation("--solver", args.solver, args.formulation)
+    if args.baseline is not None and args.robot != "anymal_like":
+        raise ConfigError("--robot with --baseline: a revision's walk may not know the robot; "
+                          "compare revisions on the default robot")
+    robot_choice(args.robot, option="--robot")  # a bad robot is refused before any output
     out = prepare_output_dir(args.out, option="--out")
     if args.baseline is not None:
         report = bench_loop_against_revision(args.baseline, list(args.horizons), args.duration,
@@ -52,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         report = bench_loop(list(args.horizons), args.duration, args.solver, out,
                             record=not args.no_record, repeats=args.repeats,
-                            formulation=args.formulation)
+                            formulation=args.formulation, robot=args.robot)
         table = format_table(report)
     path = write_json(out / "bench_loop.json", to_jsonable(report))
     print(table)

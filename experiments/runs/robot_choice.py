@@ -51,3 +51,23 @@ def robot_mpc_fields(params: Any) -> dict[str, Any]:
 def robot_loop_fields(params: Any) -> dict[str, Any]:
     """The `LoopConfig` fields the robot decides (the PD gains are set with the options)."""
     return {"torque_limit_nm": params.torque_limit_nm, "fall_height_m": params.fall_height_m}
+
+
+def robot_walk_config(choice: RobotChoice, mpc: dict[str, Any] | None = None,
+                      loop: dict[str, Any] | None = None, **walk: Any) -> Any:
+    """A `WalkConfig` of the robot's derived defaults (its gait: the trot; its command: its
+    scaled speed forward), `mpc` / `loop` fields and `walk` fields on top."""
+    from experiments.runs.walk import WalkConfig
+    from mpc.config import MpcConfig
+    from mpc.reference import CommandProfile, VelocityCommand
+    from sim.closed_loop import LoopConfig
+    from sim.low_level import JointPdGains
+
+    params = choice.parameters
+    mpc_config = MpcConfig(**{"gait": params.gait("trot"), **robot_mpc_fields(params),
+                              **(mpc or {})})
+    loop_config = LoopConfig(**{"gains": JointPdGains(params.kp_nm_per_rad, params.kd_nms_per_rad),
+                                **robot_loop_fields(params), **(loop or {})})
+    command = CommandProfile.constant(VelocityCommand(params.speed_mps, 0.0, 0.0))
+    return WalkConfig(**{"mpc": mpc_config, "loop": loop_config, "command": command,
+                         "robot_path": choice.path, **walk})
