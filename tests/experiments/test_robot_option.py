@@ -88,3 +88,24 @@ def test_scenario_robot_key_scales_pushes_steps_and_commands():
                        output_dir=Path("unused"), record=False, reference="none")
     assert ours.loop.pushes[0].force_world_n == (0.0, 150.0, 0.0)
     assert ours.terrain.step_height_m == 0.05 and ours.command.at(5.0).vx_mps == 0.5
+
+
+def test_the_robots_suite_runs_every_scenario_once_per_robot():
+    from experiments.suites.suite import load_suite
+
+    suite = load_suite("robots")
+    robots = ["anymal_like", "go1", "go2", "aliengo", "b2", "a2", "hyqreal1", "mini_cheetah", "spot"]
+    scenarios = ["stand_flat", "trot_flat", "trot_rough", "trot_push_side", "pace_flat"]
+    assert [s.name for s in suite.scenarios] == [f"{r}-{s}" for r in robots for s in scenarios]
+    assert [s.data["robot"] for s in suite.scenarios] == [r for r in robots for _ in scenarios]
+    assert [s.label for s in suite.solvers] == ["osqp", "osqp-chip", "neuro-chip"]
+    assert len(suite.cells()) == 9 * 5 * 3 * 3
+
+
+def test_our_robot_keeps_the_cell_hashes_it_had_before_the_robot_key():
+    """A cell of the default robot hashes as before robots were a key (resumable suites)."""
+    from experiments.suites.suite import load_suite
+
+    cell = next(c for c in load_suite("standard").cells() if c.label == "trot_flat/osqp/seed0")
+    assert "robot" not in cell.key["scenario"] and cell.scenario.data["robot"] == "anymal_like"
+    assert cell.config_hash.startswith("7c8794bd1a35")  # measured on the commit before the key
