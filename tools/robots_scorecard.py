@@ -31,24 +31,45 @@ def _results(base: Path, seed: int) -> dict[tuple[str, str, str], dict]:
     return out
 
 
-def _outcome(result: dict | None) -> str:
+def _outcome(result: dict | None, command_mps: float | None = None) -> str:
+    """The mean speed error of a run that finished (with its share of `command_mps` when
+    given), or how the run ended."""
     if result is None:
         return "-"
     if result["status"] != "success":
         fall = result.get("fall_time_s")
         return f"**{result['status']}**" + (f" at {fall:.1f} s" if fall else "")
-    return f"{result['mean_speed_error_mps']:.3f}"
+    error = result["mean_speed_error_mps"]
+    if command_mps:
+        return f"{error:.3f} ({100.0 * error / command_mps:.1f} %)"
+    return f"{error:.3f}"
 
 
 def outcome_table(results: dict) -> list[str]:
-    lines = ["| robot | solver | " + " | ".join(SCENARIOS) + " |",
-             "|---|---|" + "---|" * len(SCENARIOS)]
+    """Per robot and solver, each scenario's outcome; a moving scenario's error also as a share
+    of the robot's scaled command (every scenario but the stand commands 0.5 m/s on ours)."""
+    lines = ["| robot | command m/s | solver | " + " | ".join(SCENARIOS) + " |",
+             "|---|---|---|" + "---|" * len(SCENARIOS)]
     for robot in ROBOTS:
+        command = _speed_mps(robot)
         for solver in SOLVERS:
-            row = [_outcome(results.get((robot, s, solver))) for s in SCENARIOS]
+            row = [_outcome(results.get((robot, s, solver)), None if s == "stand_flat" else command)
+                   for s in SCENARIOS]
             if any(c != "-" for c in row):
-                lines.append(f"| {robot} | {solver} | " + " | ".join(row) + " |")
+                lines.append(f"| {robot} | {'' if command is None else f'{command:.3f}'} | "
+                             f"{solver} | " + " | ".join(row) + " |")
     return lines
+
+
+def _speed_mps(robot: str) -> float | None:
+    """The robot's scaled forward command (0.5 m/s on ours at the same Froude number)."""
+    try:
+        from mpc.robot_parameters import derive_parameters
+        from robots import load_robot
+
+        return derive_parameters(load_robot(robot)).scaled_speed_mps(0.5)
+    except Exception:  # noqa: BLE001 - a table without the share is still a table
+        return None
 
 
 def _mass_kg(robot: str) -> float | None:

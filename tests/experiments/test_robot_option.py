@@ -102,6 +102,18 @@ def test_the_robots_suite_runs_every_scenario_once_per_robot():
     assert len(suite.cells()) == 9 * 5 * 3 * 3
 
 
+def test_the_robots_budget_suite_sweeps_the_emulator_on_the_same_robots():
+    from experiments.suites.suite import load_suite
+
+    robots = load_suite("robots")
+    budget = load_suite("robots_budget")
+    assert ([s.data["robot"] for s in budget.scenarios]
+            == [s.data["robot"] for s in robots.scenarios if s.name.endswith("-trot_flat")])
+    assert [s.settings for s in budget.solvers] == [{"iterations": b} for b in (55, 75, 150, 200, 300)]
+    assert {s.formulation for s in budget.solvers} == {"chip_native"}
+    assert len(budget.cells()) == 9 * 5
+
+
 def test_our_robot_keeps_the_cell_hashes_it_had_before_the_robot_key():
     """A cell of the default robot hashes as before robots were a key (resumable suites)."""
     from experiments.suites.suite import load_suite
