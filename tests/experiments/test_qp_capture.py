@@ -126,6 +126,7 @@ def test_captured_files_load_as_plain_qps(captured):
     assert qp.objective_constant() == seen[2].objective_constant()
 
 
+@pytest.mark.slow  # ~7 s: three QPs loaded (dense PSD check) and solved twice
 def test_export_loads_with_qp_io_and_solves_to_the_same_optimum(captured, tmp_path):
     from experiments.runs.shadow import reference_settings
     from qp.io import load_qp
