@@ -52,7 +52,13 @@ from mpc.formulation import (
 from mpc.qp_pattern import check_pattern, coo_to_csc_permutation, outside_entries
 from mpc.relaxed_barrier import RelaxedBarrier, expand_force_barriers
 from mpc.stage_layout import StageLayout
-from qp.problem import HORIZON_KEY, OBJECTIVE_CONSTANT_KEY, QP, VARIABLE_SCALE_KEY
+from qp.problem import (
+    HORIZON_KEY,
+    OBJECTIVE_CONSTANT_KEY,
+    QP,
+    STAGE_STATES_KEY,
+    VARIABLE_SCALE_KEY,
+)
 
 NX = ix.N_STATE
 NF = ix.N_FEET * ix.FORCE_DIM  # force inputs per stage
@@ -309,7 +315,7 @@ class ChipNativeQpBuilder:
 
     def _metadata(self, constant: float, barrier: Any) -> dict[str, Any]:
         return {VARIABLE_SCALE_KEY: self._variable_scale, OBJECTIVE_CONSTANT_KEY: constant,
-                HORIZON_KEY: self.layout.horizon,
+                HORIZON_KEY: self.layout.horizon, STAGE_STATES_KEY: NX,
                 "formulation": "chip_native_foot_rows" if self.keeps_foot_rows else "chip_native",
                 "barrier_value_at_linearization": float(np.sum(barrier.value))}
 

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from neuro_solver.condensing import Condensing
 from neuro_solver.curvature import (
     CurvatureBounds,
     estimate_curvature,
@@ -33,7 +34,12 @@ from neuro_solver.curvature import (
     theory_step_sizes,
 )
 from neuro_solver.engine import FixedPointEngine, FloatEngine
-from neuro_solver.exceptions import NeuroSolverError, PreconditioningError, QuantisationError
+from neuro_solver.exceptions import (
+    CondensingError,
+    NeuroSolverError,
+    PreconditioningError,
+    QuantisationError,
+)
 from neuro_solver.interleaving import NeuronOrder, stage_interleaved_order
 from neuro_solver.network import Network
 from neuro_solver.preconditioning import PreconditionedProblem, Preconditioner
@@ -92,7 +98,9 @@ class _PipgWorkspace:
     name = "pipg-base"
 
     def __init__(self) -> None:
-        self._qp: QP | None = None
+        self._qp: QP | None = None  # the QP as given
+        self._inner: QP | None = None  # the QP the network solves (condensed, or the same)
+        self._condensing: Condensing | None = None
         self._preconditioner: Preconditioner | None = None
         self._pre: PreconditionedProblem | None = None
         self._deferred_error: str | None = None
@@ -109,6 +117,10 @@ class _PipgWorkspace:
     def _load(self, first: bool) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def _condensing_for(self, qp: QP) -> Condensing | None:
+        """The host's condensing of the QP family, or None to solve it as given."""
+        return None
+
     def setup(self, qp: QP) -> None:
         """Fix the sparsity pattern, precondition, choose step sizes and build the network.
 
@@ -116,9 +128,11 @@ class _PipgWorkspace:
             NeuroSolverError: zero rows (Ruiz), non-finite matrices, or bad settings.
         """
         t0 = time.perf_counter()
-        self._preconditioner = self._preconditioner_for(qp)
-        self._pre = self._preconditioner.apply(qp)
-        self._qp = qp
+        self._condensing = self._condensing_for(qp)
+        inner = qp if self._condensing is None else self._condensing.reduce(qp)
+        self._preconditioner = self._preconditioner_for(inner)
+        self._pre = self._preconditioner.apply(inner)
+        self._qp, self._inner = qp, inner
         self._deferred_error = None
         self._previous = None
         self._load(first=True)
@@ -139,10 +153,12 @@ class _PipgWorkspace:
         t0 = time.perf_counter()
         self._qp = qp
         try:
-            self._pre = self._preconditioner.apply(qp)
+            inner = qp if self._condensing is None else self._condensing.reduce(qp)
+            self._inner = inner
+            self._pre = self._preconditioner.apply(inner)
             self._load(first=False)
             self._deferred_error = None
-        except (PreconditioningError, QuantisationError) as exc:
+        except (PreconditioningError, QuantisationError, CondensingError) as exc:
             self._deferred_error = str(exc)
         self._update_time_s = time.perf_counter() - t0
 
@@ -176,14 +192,19 @@ class _PipgWorkspace:
                       check(y_ineq, qp.n_ineq, "y_ineq"))
 
     def _initial_point(self, mode: str) -> tuple | None:
-        """(x, y_eq, y_ineq) in original units for this solve, or None for a zero start."""
+        """(x, y_eq, y_ineq) in original units of the QP the network solves (the condensed one
+        when condensing) for this solve, or None for a zero start."""
         point = None
         if mode in ("warm", "previous") and self._warm is not None:
             point = self._warm
         elif mode == "previous" and self._previous is not None:
             point = self._previous
         self._warm = None
-        return point
+        if point is None or self._condensing is None:
+            return point
+        c = self._condensing
+        return (None if point[0] is None else c.restrict(point[0]),
+                None if point[1] is None else c.restrict_duals(point[1]), point[2])
 
     def _internal_duals(self, point: tuple | None) -> np.ndarray | None:
         """Constraint-neuron start state w = 2**s [y_eq / E; y_ineq / F] (float)."""
@@ -203,8 +224,13 @@ class _PipgWorkspace:
         """The result of a run from its final states (internal units): x, the constraint
         neurons' output gamma, and the growth of their integral w over the run."""
         x = pre.to_original(x_internal)
-        m_eq = qp.n_eq
+        m_eq = pre.n_eq
         y_eq, y_ineq = pre.duals_to_original(gamma[:m_eq], gamma[m_eq:])
+        if self._condensing is not None and np.all(np.isfinite(x)):
+            x = self._condensing.expand(x)
+            y_eq = self._condensing.expand_duals(x, y_eq)
+        elif self._condensing is not None:
+            x = np.full(qp.n_variables, np.nan)
         extras = {**extras, "setup_time_s": self._setup_time_s,
                   "update_time_s": self._update_time_s,
                   "out_of_range": list(out_of_range or [])}
@@ -277,6 +303,10 @@ class NeuroSolver(_PipgWorkspace):
         self._row_groups: RowGroups | None = None
         self._neuron_order: NeuronOrder | None = None
 
+    def _condensing_for(self, qp: QP) -> Condensing | None:
+        stages = self.settings.host.condensing_stages
+        return Condensing(qp, stages) if stages else None
+
     def _preconditioner_for(self, qp: QP) -> Preconditioner:
         h = self.settings.host
         return Preconditioner.for_qp(qp, h.ruiz_iterations, h.scale_exponent,
@@ -310,7 +340,7 @@ class NeuroSolver(_PipgWorkspace):
         if first:
             self._row_groups = None
             if fixed and o.weight_exponents != "matrix":
-                qp = self._qp
+                qp = self._inner
                 assert qp is not None  # internal invariant
                 self._row_groups = weight_row_groups(pre, o.weight_exponents, qp.eq_blocks,
                                                      qp.ineq_blocks)
@@ -350,7 +380,7 @@ class NeuroSolver(_PipgWorkspace):
     def _kernel_order(self, net: Network) -> NeuronOrder | None:
         """The fixed-point kernel's stage-interleaved neuron order, when the QP declares a horizon
         whose row blocks match the network (the float twin keeps the stored order)."""
-        qp = self._qp
+        qp = self._inner
         assert qp is not None  # internal invariant
         horizon = qp.metadata.get(HORIZON_KEY)
         if (self.settings.algorithm.precision != "fixed" or not isinstance(horizon, (int, np.integer))
@@ -402,7 +432,7 @@ class NeuroSolver(_PipgWorkspace):
         t0 = time.perf_counter()
         try:
             point = self._initial_point(a.initial_state)
-            n = qp.n_variables
+            n = pre.n_variables
             w0 = self._internal_duals(point)
             if point is None or point[0] is None:
                 x0 = np.zeros(n, dtype=self._engine.dtype)
@@ -442,11 +472,13 @@ class NeuroSolver(_PipgWorkspace):
             "x_internal": np.array(run.x),
             **self._step_report(),
         }
-        at_lower = run.x <= net.lb if net.has_bounds else np.zeros(n, dtype=bool)
-        at_upper = run.x >= net.ub if net.has_bounds else np.zeros(n, dtype=bool)
+        at_lower = run.x <= net.lb if net.has_bounds else np.zeros(qp.n_variables, dtype=bool)
+        at_upper = run.x >= net.ub if net.has_bounds else np.zeros(qp.n_variables, dtype=bool)
         traced = {name: np.array(rows) for name, rows in recorded.items()}
         if "x" in traced:
             traced["x"] = pre.to_original(traced["x"])
+            if self._condensing is not None:
+                traced["x"] = self._condensing.expand(traced["x"])
         growth = np.asarray(run.w, dtype=float) - np.asarray(w_start, dtype=float)
         result = self._result(qp, pre, x_int, run.gamma, growth, at_lower, at_upper,
                               run.iterations, wall_s, extras,

@@ -26,6 +26,10 @@ class SparsityPatternError(NeuroSolverError):
     """`update` got a QP whose sparsity differs from the one given to `setup`."""
 
 
+class CondensingError(NeuroSolverError):
+    """A QP cannot be condensed (not stage-ordered, or not equality-only); names what is off."""
+
+
 class QuantisationError(NeuroSolverError):
     """A value cannot be represented in the chip's fixed-point formats."""
 

@@ -294,6 +294,10 @@ class HostPreprocessing:
         dual_warm_start: ask the MPC controller to pass the previous tick's duals shifted by one
             stage to `warm_start` (the constraint neurons then start from w = 2**s y / E instead
             of zero; our addition, the tutorial starts w at zero).
+        condensing_stages: 0 solves the QP as given; c >= 1 has the host eliminate the states
+            inside every block of c stages through their dynamics rows first, so the chip solves
+            the same QP as a chain of N / c blocks (`neuro_solver.condensing`; the QP must declare
+            its stage structure and have equality rows only).
     """
 
     preconditioner: PreconditionerMethod = "lava"
@@ -304,9 +308,11 @@ class HostPreprocessing:
     step_choice: StepSizeChoice = field(default_factory=StepSizeChoice)
     retune_on_update: bool = False
     dual_warm_start: bool = False
+    condensing_stages: int = 0
 
     def __post_init__(self) -> None:
         _check_choice("preconditioner", self.preconditioner, PreconditionerMethod)
+        _check_int("condensing_stages", self.condensing_stages, 0, 10**4)
         _check_int("ruiz_iterations", self.ruiz_iterations, 0, 100)
         _check_choice("weight_rounding", self.weight_rounding, WeightRounding)
         _check_int("scale_exponent", self.scale_exponent, -40, 40)
@@ -435,7 +441,8 @@ class NeuroSettings:
                 "scale_exponent": h.scale_exponent != t.host.scale_exponent,
                 "equilibrate_A_after_D": h.equilibrate_A_after_D,
                 "dual_warm_start": h.dual_warm_start,
-                "initial_state": a.initial_state != t.algorithm.initial_state}
+                "initial_state": a.initial_state != t.algorithm.initial_state,
+                "condensing_stages": h.condensing_stages > 0}
         labels.update({name: CHIP_REALISABLE for name, used in host.items() if used})
         # priming the synapse buffers with x_0 takes one extra timestep of the same programs
         if a.correct_warm_start_quirk:

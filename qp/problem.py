@@ -32,6 +32,10 @@ OBJECTIVE_CONSTANT_KEY = "objective_constant"
 # An MPC QP's number of stages: its variables and row blocks repeat stage after stage (solvers may
 # lay out their data by stage; the emulator's compiled kernel does).
 HORIZON_KEY = "horizon"
+# An MPC QP's states per stage n_x: its variables are [x_0, u_0, ..., x_N] stage after stage and
+# its first (N + 1) n_x equality rows define the states (x_0 = b_0; x_{k+1} from stage k, with an
+# identity on x_{k+1}), so a solver may eliminate states through them (the emulator's condensing).
+STAGE_STATES_KEY = "stage_states"
 
 
 @dataclass(frozen=True, eq=False)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from qp.problem import HORIZON_KEY, QP, make_qp
+from qp.problem import HORIZON_KEY, QP, STAGE_STATES_KEY, make_qp
 
 N_STATES = 24
 N_INPUTS = 24
@@ -171,4 +171,5 @@ def synthetic_mpc_qp(spec: SyntheticMpcSpec | None = None, seed: int = 0) -> QP:
     return make_qp(P, q, A, b, G, h, lb, ub, eq_blocks=(("initial_state", 0, nx),
                                                        ("dynamics", nx, (N + 1) * nx)),
                    ineq_blocks=ineq_blocks, name=f"synthetic_mpc_N{N}_seed{seed}",
-                   metadata={HORIZON_KEY: N, "seed": seed, "n_states": nx, "n_inputs": nu})
+                   metadata={HORIZON_KEY: N, STAGE_STATES_KEY: nx, "seed": seed, "n_states": nx,
+                             "n_inputs": nu})
