@@ -140,6 +140,10 @@ def add_solver_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--mu-floor-fraction", type=float, default=None,
                    help="neuro: automatic step sizes use mu >= this fraction of lambda (host-side; "
                         "default per formulation: 0.01 hard, 1.0 chip_native)")
+    g.add_argument("--condensing-stages", type=nonnegative_int, default=None,
+                   help="neuro, chip_native: the host eliminates the states inside every block "
+                        "of this many stages before the chip solves (0: none; default per "
+                        "formulation, experiments/runs/solver_settings.py)")
 
 
 def solver_settings_from_args(solver: str, args: argparse.Namespace) -> Any:
@@ -147,4 +151,5 @@ def solver_settings_from_args(solver: str, args: argparse.Namespace) -> Any:
     if solver == "osqp":
         return osqp_settings(args.osqp_eps, args.osqp_max_iter, args.formulation)
     return neuro_settings(solver, precision=args.precision, iterations=args.iterations,
-                          formulation=args.formulation, mu_floor_fraction=args.mu_floor_fraction)
+                          formulation=args.formulation, mu_floor_fraction=args.mu_floor_fraction,
+                          condensing_stages=args.condensing_stages)

@@ -40,12 +40,16 @@ def osqp_settings(eps: float | None = None, max_iter: int | None = None,
 # error from 75; 100 leaves a margin.
 NEURO_ITERATIONS = {"hard": 1000, "chip_native": 100}
 NEURO_MU_FLOOR_FRACTION = {"hard": 0.01, "chip_native": 1.0}
+# Stages per condensing block (`neuro_solver.condensing`; 0: none). The hard QPs have inequality
+# rows and bounds, which condensing does not take.
+NEURO_CONDENSING_STAGES = {"hard": 0, "chip_native": 0}
 
 
 def neuro_settings(solver: str, precision: str = "fixed", iterations: int | None = None,
-                   formulation: str = "hard", mu_floor_fraction: float | None = None) -> Any:
+                   formulation: str = "hard", mu_floor_fraction: float | None = None,
+                   condensing_stages: int | None = None) -> Any:
     """Closed-loop settings of the emulator ("neuro") or the textbook PIPG ("pipg"); None for any
-    other solver (its own defaults). The emulator's default budget depends on the formulation."""
+    other solver (its own defaults). The emulator's defaults depend on the formulation."""
     if solver == "neuro":
         from neuro_solver.settings import NeuroSettings, StepSizeChoice
 
@@ -53,7 +57,9 @@ def neuro_settings(solver: str, precision: str = "fixed", iterations: int | None
             precision=precision,
             iterations=NEURO_ITERATIONS[formulation] if iterations is None else iterations,
             step_choice=StepSizeChoice(mu_floor_fraction=NEURO_MU_FLOOR_FRACTION[formulation]
-                                       if mu_floor_fraction is None else mu_floor_fraction))
+                                       if mu_floor_fraction is None else mu_floor_fraction),
+            condensing_stages=(NEURO_CONDENSING_STAGES[formulation] if condensing_stages is None
+                               else condensing_stages))
     if solver == "pipg":
         from neuro_solver.settings import TextbookPipgSettings
 
