@@ -39,6 +39,8 @@ BENCH_COMMANDS: dict[str, tuple[str, str]] = {
     "sigma-delta": ("experiments.cli.bench_sigma_delta",
                     "closed-loop sigma-delta message coding over thresholds"),
     "soak": ("experiments.cli.bench_soak", "resident memory over a long recorded walk"),
+    "lab": ("experiments.cli.bench_lab",
+            "the convergence lab: emulator configurations scored on captured QP sequences"),
 }
 
 

@@ -194,3 +194,34 @@ def test_keeping_the_foot_rows_gives_the_same_optimum(ticks):
                     plan.contact)
     np.testing.assert_allclose(xs_r, xs, rtol=0, atol=1e-6 * (1 + np.abs(xs).max()))
     np.testing.assert_allclose(us_r, us, rtol=0, atol=1e-5 * (1 + np.abs(us).max()))
+
+
+@pytest.mark.parametrize("stages", [1, 3, 8])
+def test_condensed_qp_has_the_same_optimum_in_both_layouts(ticks, stages):
+    """The emulator's host-side condensing (neuro_solver.condensing) of a chip-native QP, solved by
+    Clarabel and mapped back, is Clarabel's optimum of the QP itself, with and without the
+    foot-velocity rows (the pattern fixed on the run's first QP, as the solver does)."""
+    from mpc.chip_native_qp import ChipNativeQpBuilder
+    from mpc.stage_layout import StageLayout
+    from neuro_solver.condensing import Condensing
+
+    controller, plans = ticks
+    plan = _mixed_contact_tick(plans)
+    b = controller.formulation.builder
+    rows = ChipNativeQpBuilder(layout=StageLayout.chip_native_with_foot_rows(HORIZON),
+                               patterns=controller._sample_patterns(), weights=b.weights,
+                               stage_dt_s=b.stage_dt_s,
+                               friction_coefficient=b.friction_coefficient,
+                               max_normal_force_n=b.max_normal_force_n,
+                               joint_velocity_weight=b.joint_velocity_weight, soft=b.soft)
+
+    def with_rows(p):
+        return rows.build(p.qp.b[:24] + p.linearization.x_bar[0], p.linearization, p.contact,
+                          p.x_ref, p.u_ref)
+
+    for first, qp in ((plans[0].qp, plan.qp), (with_rows(plans[0]), with_rows(plan))):
+        condensing = Condensing(first, stages)
+        reduced = condensing.reduce(qp)
+        z = condensing.expand(solve_once(reduced, "clarabel", settings=TIGHT).x)
+        z_ref = solve_once(qp, "clarabel", settings=TIGHT).x
+        assert np.max(np.abs(z - z_ref)) <= 1e-9 * (1.0 + np.max(np.abs(z_ref)))
