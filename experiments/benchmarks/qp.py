@@ -7,14 +7,15 @@ proxy, and each is solved by: a tight OSQP (the reference optimum J*), Clarabel,
 smallest iteration budget, cold, meeting the 8 % criterion), and the Loihi 2 emulator in fixed
 and float precision from a zero start (as in the paper) with a per-iteration trace.
 
-Criterion "8 % gap": |gap| <= 0.08 AND relative primal residual (`QP.relative_primal_residual`)
-<= 1e-2 (the gap alone passes with infeasible iterates). The gap is measured on the TRACKING
-cost: the QP objective J = 1/2 x'Px + q'x drops the constant c = 1/2 z_ref'P z_ref of
-sum (z - z_ref)'(P/2)(z - z_ref) (q = -P z_ref), and on our QPs c dominates (J* ~ -390 with a
-true optimal tracking cost ~5 at N = 25), so (J - J*)/|J*| is below 8 % after ONE iteration and
-means nothing. gap = (J - J*)/(J* + c), c from z_ref = -P^-1 q (P is positive definite on our
-QPs; when P is singular, as it may be on external QPs, the raw (J - J*)/|J*| is used and the row
-says so). The raw-objective gap (the paper's literal definition) is reported too. The plotted
+Criterion: the paper's 8 %, made exact in `experiments.benchmarks.paper_criterion`: the QP's
+objective J = 1/2 x'Px + q'x within 8 % of OSQP's, |J - J*|/|J*| <= 0.08, at a relative primal
+residual (`QP.relative_primal_residual`) <= 1e-2 (the gap alone passes with infeasible iterates).
+On the chip-native QPs (deviation coordinates, J(0) = 0, as the paper's) that is the paper's
+measure. On QPs whose objective drops a large constant (the hard QPs: J* ~ -390 with a true optimal
+tracking cost ~5 at N = 25) it passes after one iteration and means nothing, so the gap on the
+TRACKING cost is reported beside it ("tracking"): (J - J*)/(J* + c), with c the constant the
+objective drops (the builder's, or 1/2 z_ref'P z_ref with z_ref = -P^-1 q; when P is singular, as
+it may be on external QPs, c is unknown and the raw gap is used and the row says so). The plotted
 "normalised cost" is (J + c)/(J* + c). Iterations to 8 % are reported as the first iteration
 meeting the criterion and as "settled" (meets it at every later iteration of the budget).
 
@@ -35,6 +36,11 @@ from typing import Any
 
 import numpy as np
 
+from experiments.benchmarks.paper_criterion import (
+    FEASIBILITY_TOLERANCE,
+    GAP_TOLERANCE,
+    PaperCriterion,
+)
 from experiments.exceptions import BenchQpError
 
 PAPER_HORIZONS = (5, 50, 75, 100, 150, 175)
@@ -43,14 +49,18 @@ QUICK_HORIZONS = (5, 25)
 # robot falls within 1 s (measured: N = 100, 150, 175), so captures use a larger budget.
 CAPTURE_OSQP_MAX_ITER = 1000
 OSQP_MAX_ITER = 4000  # cold and warm solves at eps 1e-3; unscaled external QPs may hit it
-GAP_TOLERANCE = 0.08
-FEASIBILITY_TOLERANCE = 1e-2
 # The emulator's host-side choices per preset (the chip runs either unchanged).
 EMULATOR_HOSTS: dict[str, dict[str, Any]] = {
     "lava": {},
     "mpc": {"preconditioner": "kkt", "ruiz_iterations": 10, "weight_rounding": "nearest",
             "mu_floor_fraction": 1.0},
+    "closed_loop": {},  # the chip-native closed loop's settings, whatever they are (solver_settings)
 }
+# The QP layouts a benchmark can capture: (MpcConfig.formulation, project_foot_velocities).
+# "chip_native_foot_rows" is the paper's layout: joint velocities and foot-velocity rows kept.
+LAYOUTS: dict[str, tuple[str, bool]] = {"hard": ("hard", True),
+                                        "chip_native": ("chip_native", True),
+                                        "chip_native_foot_rows": ("chip_native", False)}
 OSQP_BUDGETS = (1, 2, 3, 4, 5, 6, 8, 10, 12, 15, 20, 25, 30, 40, 50, 60, 80, 100, 125, 150, 200,
                 250, 300, 400, 500, 700, 1000, 1500, 2000, 3000, 5000)
 
@@ -75,15 +85,17 @@ class BenchQpConfig:
         cpu_power: the CPU power behind OSQP's and Clarabel's energy per solve, a name of
             `experiments.benchmarks.cpu_energy.CPU_POWERS`; None: RAPL when readable, else the
             labelled default.
-        formulations: the MPC formulations to capture and benchmark ("hard", "chip_native");
+        formulations: the QP layouts to capture and benchmark (`LAYOUTS`: "hard",
+            "chip_native", "chip_native_foot_rows");
             groups are "N=<h>" for hard and "chip_native N=<h>" for chip-native QPs.
         emulator_start: "zero" (the paper's protocol) or "shifted_duals" (the closed loop's: the
             captured primal warm start and the previous tick's optimal duals shifted one stage;
             cases without a previous tick start from zero and say so).
         emulator_host: the emulator's host-side choices: "lava" (lava's preconditioning and
-            floor rounding, the tutorial's) or "mpc" (the chip-native closed loop's: kkt
-            preconditioner, 10 passes, nearest rounding, mu = lambda in the automatic step
-            sizes). Both run from a zero start without dual warm start.
+            floor rounding, the tutorial's), "mpc" (kkt preconditioner, 10 passes, nearest
+            rounding, mu = lambda in the automatic step sizes) or "closed_loop" (the chip-native
+            closed loop's settings of `experiments.runs.solver_settings`, condensing included).
+            The start is `emulator_start`'s in every case.
     """
 
     horizons: tuple[int, ...] = PAPER_HORIZONS
@@ -103,11 +115,9 @@ class BenchQpConfig:
     emulator_start: str = "zero"
 
     def __post_init__(self) -> None:
-        from mpc.controller import FORMULATIONS
-
-        unknown = sorted(set(self.formulations) - set(FORMULATIONS))
+        unknown = sorted(set(self.formulations) - set(LAYOUTS))
         if not self.formulations or unknown:
-            raise BenchQpError(f"formulations must be among {FORMULATIONS}, got "
+            raise BenchQpError(f"formulations must be among {tuple(LAYOUTS)}, got "
                                f"{self.formulations}")
         if self.emulator_start not in ("zero", "shifted_duals"):
             raise BenchQpError(f"emulator_start must be zero or shifted_duals, got "
@@ -162,11 +172,13 @@ def capture_horizon(horizon: int, directory: Path, config: BenchQpConfig,
     from mpc.reference import CommandProfile, VelocityCommand
     from sim.closed_loop import LoopConfig
 
-    walk = WalkConfig(mpc=MpcConfig(horizon=horizon, formulation=formulation),
+    name, project = LAYOUTS[formulation]
+    walk = WalkConfig(mpc=MpcConfig(horizon=horizon, formulation=name,
+                                    project_foot_velocities=project),
                       loop=LoopConfig(duration_s=config.duration_s, seed=config.seed),
                       command=CommandProfile.constant(VelocityCommand(config.vx_mps, 0.0, 0.0)),
                       solver="osqp", solver_settings=osqp_settings(
-                          max_iter=CAPTURE_OSQP_MAX_ITER, formulation=formulation),
+                          max_iter=CAPTURE_OSQP_MAX_ITER, formulation=name),
                       output_dir=directory / "walk", record=False, progress=False,
                       name=f"capture-{formulation}-N{horizon}")
     hook = QpCaptureHook(directory, metadata={"seed": config.seed, "horizon": horizon,
@@ -354,10 +366,8 @@ def iterations_to_settle(gap: np.ndarray, violation: np.ndarray,
 
 
 def _meets(qp: Any, x: np.ndarray, j_star: float, offset: float | None) -> bool:
-    if not np.all(np.isfinite(x)):
-        return False
-    gap = (qp.objective(x) - j_star) / gap_denominator(j_star, offset)
-    return abs(gap) <= GAP_TOLERANCE and qp.relative_primal_residual(x) <= FEASIBILITY_TOLERANCE
+    """The paper's criterion (`PaperCriterion`) at x, against J* (OSQP's)."""
+    return PaperCriterion().meets(qp, x, j_star)
 
 
 def _summary(result: Any, qp: Any, ref: tuple[float, float | None], time_s: float,
@@ -378,7 +388,7 @@ def run_osqp(case: BenchCase, ref: tuple[float, float | None]) -> dict[str, Any]
     from qp.osqp_adapter import OsqpSettings, OsqpSolver
 
     # the control loop's rho for the case's formulation (OSQP_RHO: 1 on equality-only QPs)
-    rho = OSQP_RHO[case.extra.get("formulation", "hard")]
+    rho = OSQP_RHO[LAYOUTS[case.extra.get("formulation", "hard")][0]]
 
     qp = case.qp
     out: dict[str, Any] = {}
@@ -458,12 +468,18 @@ def run_emulator(qp: Any, ref: tuple[float, float | None], precision: str, confi
     from neuro_solver.settings import NeuroSettings, StepSizeChoice
     from neuro_solver.time_model import paper_calibration_points
 
-    host = dict(EMULATOR_HOSTS[config.emulator_host])
-    choice = StepSizeChoice(mu_floor_fraction=host.pop("mu_floor_fraction", 0.01))
-    settings = NeuroSettings().with_options(precision=precision, iterations=config.iterations,
-                                            scale_exponent=config.scale_exponent,
-                                            initial_state="warm" if start else "zero",
-                                            step_choice=choice, **host)
+    run_options = {"precision": precision, "iterations": config.iterations,
+                   "scale_exponent": config.scale_exponent,
+                   "initial_state": "warm" if start else "zero"}
+    if config.emulator_host == "closed_loop":
+        from experiments.runs.solver_settings import neuro_settings
+
+        settings = neuro_settings("neuro", formulation="chip_native").with_options(
+            **run_options)
+    else:
+        host = dict(EMULATOR_HOSTS[config.emulator_host])
+        choice = StepSizeChoice(mu_floor_fraction=host.pop("mu_floor_fraction", 0.01))
+        settings = NeuroSettings().with_options(step_choice=choice, **run_options, **host)
     timed = NeuroSolver(settings)
     t0 = time.perf_counter()
     timed.setup(qp)
@@ -475,9 +491,10 @@ def run_emulator(qp: Any, ref: tuple[float, float | None], precision: str, confi
     if np.all(np.isfinite(res.x)) and not np.array_equal(res.x, traced.x):
         raise BenchQpError(f"QP {qp.name!r}: two emulator solves differ (not deterministic)")
     m = trace_metrics(qp, X, *ref)
-    k8 = iterations_to_tolerance(m["gap"], m["relative_violation"])
-    k8_settled = iterations_to_settle(m["gap"], m["relative_violation"])
-    k8_raw = iterations_to_tolerance(m["raw_objective_gap"], m["relative_violation"])
+    # the paper's criterion is the raw-objective gap at the feasibility bound (PaperCriterion)
+    k8 = iterations_to_tolerance(m["raw_objective_gap"], m["relative_violation"])
+    k8_settled = iterations_to_settle(m["raw_objective_gap"], m["relative_violation"])
+    k8_tracking = iterations_to_tolerance(m["gap"], m["relative_violation"])
     size = res.extras.get("network_size", {})
     neurons, synapses = int(size.get("neurons", 0)), int(size.get("synapses", 0))
     time_model = models.time_model
@@ -489,7 +506,7 @@ def run_emulator(qp: Any, ref: tuple[float, float | None], precision: str, confi
         "setup_time_s": setup_s, "wall_time_s": res.solve_time_s,
         "wall_time_to_8_percent_s": None if k8 is None else per_iter_s * k8,
         "iterations_to_8_percent": k8, "iterations_to_8_percent_settled": k8_settled,
-        "iterations_to_8_percent_raw_objective": k8_raw,
+        "iterations_to_8_percent_tracking": k8_tracking,
         "final_eq_violation_rel_2norm": float(m["eq_violation_rel_2norm"][-1]),
         "final_gap": float(m["gap"][-1]), "final_relative_violation":
             float(m["relative_violation"][-1]),
@@ -587,7 +604,7 @@ def aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
                                                    for r in rs]) for p in ("fixed", "float")},
             **{f"iterations_to_8_percent_{kind}": {
                 p: _stats([r["emulator"][p][f"iterations_to_8_percent_{kind}"] for r in rs])
-                for p in ("fixed", "float")} for kind in ("settled", "raw_objective")},
+                for p in ("fixed", "float")} for kind in ("settled", "tracking")},
             "final_eq_violation_rel_2norm": {p: _stats([r["emulator"][p][
                 "final_eq_violation_rel_2norm"] for r in rs]) for p in ("fixed", "float")},
             "time_s": {

@@ -260,20 +260,21 @@ def write_report(results: dict[str, Any], path: Path) -> None:
     lines = ["# QP benchmark: the Loihi 2 emulator vs OSQP on "
              + ("external QPs" if results["source"] == "external" else "our closed-loop MPC QPs"),
              "", (f"Benchmark wall time (captures included, start-up excluded): "
-             f"{results['wall_time_s']:.0f} s. Criterion: tracking-cost gap "
-             f"|J - J*|/(J* + c) <= {results['criterion']['gap']} and relative primal residual "
+             f"{results['wall_time_s']:.0f} s. Criterion (the paper's 8 %, "
+             "experiments/benchmarks/paper_criterion.py): QP objective gap "
+             f"|J - J*|/|J*| <= {results['criterion']['gap']} and relative primal residual "
              f"<= {results['criterion']['relative_violation']}; J* from a tight polished OSQP "
              "(Clarabel cross-check in results.json). Emulator: zero start, "
              f"{results['config']['iterations']} iterations, host scale s = "
              f"{results['config']['scale_exponent']}, automatic step sizes."), "",
              "## Iterations to 8 % (paper, Loihi 2 on its ANYmal QPs: ~55)", "",
-             ("Tracking-cost gap (see experiments/benchmarks/qp.py): first iteration meeting the "
-             "criterion, mean ± std over the QPs that reach it (reached/total); 'settled': from "
-             "then on for the rest of the budget; 'raw objective': the gap on the QP objective "
-             "without its dropped constant, the paper's literal definition, which on our QPs "
-             "passes almost at once and is shown only to make that visible."), "",
+             ("First iteration meeting the criterion, mean ± std over the QPs that reach it "
+             "(reached/total); 'settled': from then on for the rest of the budget; 'tracking': "
+             "the gap on the tracking cost (J - J*)/(J* + c) instead of the QP objective (on QPs "
+             "whose objective drops a large constant, the hard ones, the paper's gap passes "
+             "almost at once)."), "",
              ("| group | variables | eq rows | ineq rows | fixed | float | fixed settled | "
-             "float settled | fixed raw objective | float raw objective | OSQP cold budget "
+             "float settled | fixed tracking | float tracking | OSQP cold budget "
              "to 8 % (median) | final eq violation ‖Az-b‖/‖b‖ fixed / float (median) |"),
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     by_group = {}
@@ -283,7 +284,7 @@ def write_report(results: dict[str, Any], path: Path) -> None:
         r0 = by_group[g]
         cells = []
         for key in ("iterations_to_8_percent", "iterations_to_8_percent_settled",
-                    "iterations_to_8_percent_raw_objective"):
+                    "iterations_to_8_percent_tracking"):
             for p in ("fixed", "float"):
                 st = a[key][p]
                 cells.append(f"never (0/{st['of']})" if st["mean"] is None else

@@ -37,11 +37,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="benchmark every qpsolvers-layout .npz in this folder instead")
     add_max_file_argument(parser)
     parser.add_argument("--formulation", default="hard",
-                        help="MPC formulations to capture, comma-separated: hard, chip_native "
-                             "(e.g. hard,chip_native for both side by side)")
-    parser.add_argument("--emulator-host", default="lava", choices=("lava", "mpc"),
-                        help="the emulator's host-side choices: lava's (tutorial) or the closed "
-                             "loop's (kkt preconditioner, nearest rounding)")
+                        help="QP layouts to capture, comma-separated: hard, chip_native, "
+                             "chip_native_foot_rows (the paper's: joint velocities and "
+                             "foot-velocity rows kept), e.g. hard,chip_native")
+    parser.add_argument("--emulator-host", default="lava", choices=("lava", "mpc", "closed_loop"),
+                        help="the emulator's host-side choices: lava's (tutorial), mpc (kkt "
+                             "preconditioner, nearest rounding, mu = lambda) or closed_loop (the "
+                             "chip-native closed loop's settings, experiments/runs/"
+                             "solver_settings.py)")
     parser.add_argument("--cpu-power", default=None,
                         help="CPU power behind OSQP's energy per solve: xeon-core (default when "
                              "no RAPL), desktop-package, laptop-package-15w, laptop-package-28w")

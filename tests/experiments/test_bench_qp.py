@@ -76,13 +76,12 @@ def test_iterations_to_8_percent_recomputed_from_the_stored_trace(quick_run):
             e = row["emulator"][p]
             gap = np.array(e["trace"]["gap"])
             viol = np.array(e["trace"]["relative_violation"])
-            ok = (np.abs(gap) <= 0.08) & (viol <= 1e-2)
+            raw = np.array(e["trace"]["raw_objective_gap"])  # the paper's criterion
+            ok = (np.abs(raw) <= 0.08) & (viol <= 1e-2)
             first = int(np.argmax(ok)) + 1 if ok.any() else None
             assert e["iterations_to_8_percent"] == first
-            assert e["iterations_to_8_percent_settled"] == iterations_to_settle(gap, viol)
-            raw = np.array(e["trace"]["raw_objective_gap"])
-            assert e["iterations_to_8_percent_raw_objective"] == iterations_to_tolerance(raw,
-                                                                                         viol)
+            assert e["iterations_to_8_percent_settled"] == iterations_to_settle(raw, viol)
+            assert e["iterations_to_8_percent_tracking"] == iterations_to_tolerance(gap, viol)
             assert len(gap) == results["config"]["iterations"]
 
 
