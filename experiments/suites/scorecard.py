@@ -9,6 +9,11 @@ Per row (one scenario, one solver column):
     cost_gap_p50_median, cost_gap_p95_median     the cells' shadow-scored gap statistics
     stance_slip_p95_mps_median                   the cells' 95th-percentile stance-foot slip speed
     solve_time_ms_p50_median, solve_time_ms_p99_median
+    tracking_successes, tracking_success_rate, tracking_reference
+                                                 seeds that walked with a mean speed error within
+                                                 `TRACKING_FACTOR` x that of the suite's OSQP
+                                                 column on the same QPs (same formulation; else
+                                                 any OSQP column), same scenario and seed
     projected_loihi_tick_ms                      emulator only: a projection (neuro_solver.time_model)
     tts_ms_p50_median, ets_mj_p50_median, edp_uJs_p50_median, cost_basis
                                                  time, energy and energy-delay product per tick
@@ -36,8 +41,11 @@ from experiments.outputs import atomic_path, save_figure, write_text
 from experiments.suites.cell import SUCCESS, write_json_atomic
 from experiments.suites.suite import Cell, Suite, wilson_interval
 
+# Tracking success: a seed that walked with a speed error within this factor of OSQP's.
+TRACKING_FACTOR = 1.5
 ROW_COLUMNS = ("scenario", "solver", "solver_name", "formulation", "iterations_budget", "n", "successes",
-               "success_rate", "success_ci95_low", "success_ci95_high", "falls", "failures",
+               "success_rate", "success_ci95_low", "success_ci95_high", "tracking_successes",
+               "tracking_success_rate", "tracking_reference", "falls", "failures",
                "fall_time_s_median", "fall_time_s_min", "speed_error_mps_median",
                "speed_error_mps_q25", "speed_error_mps_q75", "yaw_rate_error_radps_median",
                "yaw_rate_error_radps_q25", "yaw_rate_error_radps_q75", "cost_gap_p50_median",
@@ -61,11 +69,20 @@ def _quartiles(results: list[dict], key: str) -> tuple[float | None, float | Non
     return (float(np.percentile(v, 25)), float(np.percentile(v, 75))) if v.size else (None, None)
 
 
+def _tracking_reference(cells: list[Cell], formulation: str) -> str | None:
+    """The label of the suite's OSQP column on the same formulation (else any OSQP column)."""
+    osqp = {c.solver.label: c.solver.formulation for c in cells if c.solver.solver == "osqp"}
+    same = [label for label, f in osqp.items() if f == formulation]
+    return (same or list(osqp) or [None])[0]
+
+
 def score_rows(cells: list[Cell], results: list[dict]) -> list[dict[str, Any]]:
     """One row per (scenario, solver) in suite order."""
     groups: dict[tuple[str, str], list[tuple[Cell, dict]]] = {}
+    by_cell: dict[tuple[str, str, int], dict] = {}
     for cell, result in zip(cells, results):
         groups.setdefault((cell.scenario.name, cell.solver.label), []).append((cell, result))
+        by_cell[(cell.scenario.name, cell.solver.label, cell.seed)] = result
     rows = []
     for (scenario, label), members in groups.items():
         spec = members[0][0].solver
@@ -77,12 +94,24 @@ def score_rows(cells: list[Cell], results: list[dict]) -> list[dict[str, Any]]:
             if r.get("status") not in (SUCCESS, "fell"):
                 failures[r.get("status", "?")] = failures.get(r.get("status", "?"), 0) + 1
         low, high = wilson_interval(len(ok), len(res))
+        reference = _tracking_reference(cells, spec.formulation)
+        tracked = 0
+        for cell, r in members:
+            ref = by_cell.get((scenario, reference, cell.seed)) if reference else None
+            if (r.get("status") == SUCCESS and ref is not None and ref.get("status") == SUCCESS
+                    and r.get("mean_speed_error_mps") is not None
+                    and ref.get("mean_speed_error_mps") is not None
+                    and r["mean_speed_error_mps"] <= TRACKING_FACTOR * ref["mean_speed_error_mps"]):
+                tracked += 1
         sq, yq = _quartiles(ok, "mean_speed_error_mps"), _quartiles(ok, "mean_yaw_rate_error_radps")
         rows.append({
             "scenario": scenario, "solver": label, "solver_name": spec.solver,
             "formulation": spec.formulation,
             "iterations_budget": spec.iterations_budget, "n": len(res), "successes": len(ok),
             "success_rate": len(ok) / len(res), "success_ci95_low": low, "success_ci95_high": high,
+            "tracking_successes": tracked if reference else None,
+            "tracking_success_rate": tracked / len(res) if reference else None,
+            "tracking_reference": reference,
             "falls": len(fell), "failures": failures,
             "fall_time_s_median": _median(fell, "fall_time_s"),
             "fall_time_s_min": float(_values(fell, "fall_time_s").min()) if fell else None,
@@ -121,9 +150,11 @@ def budget_curves(rows: list[dict]) -> dict[str, list[dict[str, Any]]]:
         for budget in sorted(budgets):
             rs = budgets[budget]
             k, n = sum(r["successes"] for r in rs), sum(r["n"] for r in rs)
+            tracked = [r["tracking_successes"] for r in rs if r["tracking_successes"] is not None]
             low, high = wilson_interval(k, n)
             errs = [r["speed_error_mps_median"] for r in rs if r["speed_error_mps_median"] is not None]
             points.append({"iterations": budget, "successes": k, "n": n, "success_rate": k / n,
+                           "tracking_successes": sum(tracked) if tracked else None,
                            "ci95_low": low, "ci95_high": high,
                            "speed_error_mps_median_of_scenarios": float(np.median(errs)) if errs else None,
                            "per_scenario": {r["scenario"]: r["success_rate"] for r in rs}})
@@ -143,16 +174,20 @@ def markdown(suite: Suite, rows: list[dict], curves: dict, figures: list[str],
              f"{len(rows)} scenario x solver rows; success = the whole duration walked without a "
              "fall or an error; tracking, gap, slip and solve times are medians over the "
              "successful seeds. Loihi 2 times are projections (neuro_solver/time_model.py).", "",
-             "| scenario | solver | success | 95 % CI | falls (median t) | failures | speed err m/s "
-             "median [IQR] | yaw err rad/s median [IQR] | cost gap p50 | slip p95 m/s | solve ms "
-             "p50 / p99 | Loihi 2 ms/tick (proj.) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             f"Tracking: seeds that walked with a mean speed error within {TRACKING_FACTOR}x that "
+             "of the OSQP column named (same QPs, scenario and seed).", "",
+             "| scenario | solver | success | 95 % CI | tracking (vs) | falls (median t) | "
+             "failures | speed err m/s median [IQR] | yaw err rad/s median [IQR] | cost gap p50 | "
+             "slip p95 m/s | solve ms p50 / p99 | Loihi 2 ms/tick (proj.) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         fails = ", ".join(f"{k} {v}" for k, v in r["failures"].items()) or "-"
         lines.append(
             f"| {r['scenario']} | {r['solver']} | {r['successes']}/{r['n']} | "
             f"[{_fmt(r['success_ci95_low'], '{:.2f}')}, {_fmt(r['success_ci95_high'], '{:.2f}')}] | "
-            f"{r['falls']} ({_fmt(r['fall_time_s_median'], '{:.1f} s')}) | {fails} | "
+            + (f"{r['tracking_successes']}/{r['n']} ({r['tracking_reference']}) | "
+               if r["tracking_reference"] else "- | ")
+            + f"{r['falls']} ({_fmt(r['fall_time_s_median'], '{:.1f} s')}) | {fails} | "
             f"{_fmt(r['speed_error_mps_median'])} [{_fmt(r['speed_error_mps_q25'])}, "
             f"{_fmt(r['speed_error_mps_q75'])}] | {_fmt(r['yaw_rate_error_radps_median'])} "
             f"[{_fmt(r['yaw_rate_error_radps_q25'])}, {_fmt(r['yaw_rate_error_radps_q75'])}] | "
@@ -173,10 +208,12 @@ def markdown(suite: Suite, rows: list[dict], curves: dict, figures: list[str],
                          f"{_fmt(r['edp_uJs_p50_median'], '{:.3g}')} | {r['cost_basis'] or '-'} |")
     for fam, points in curves.items():
         lines += ["", f"## Success vs iterations ({fam}, pooled over scenarios)", "",
-                  "| iterations | success | 95 % CI | median speed error m/s |", "|---|---|---|---|"]
+                  "| iterations | success | 95 % CI | tracking | median speed error m/s |",
+                  "|---|---|---|---|---|"]
         for p in points:
+            tracked = "-" if p["tracking_successes"] is None else f"{p['tracking_successes']}/{p['n']}"
             lines.append(f"| {p['iterations']} | {p['successes']}/{p['n']} | "
-                         f"[{p['ci95_low']:.2f}, {p['ci95_high']:.2f}] | "
+                         f"[{p['ci95_low']:.2f}, {p['ci95_high']:.2f}] | {tracked} | "
                          f"{_fmt(p['speed_error_mps_median_of_scenarios'])} |")
     if figures:
         lines += ["", "## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figures]

@@ -255,3 +255,26 @@ def test_a_scorecard_only_run_runs_nothing_and_lists_the_missing_cells(tmp_path)
     card = json.loads((tmp_path / "scorecard.json").read_text())
     assert len(card["missing_cells"]) == 4 and card["rows"] == []
     assert not (tmp_path / "cells").exists()
+
+
+def test_the_tracking_column_counts_seeds_within_1_5x_of_osqp_on_the_same_seed():
+    from experiments.suites.scorecard import TRACKING_FACTOR, score_rows
+    from experiments.suites.suite import Cell, SolverSpec
+
+    scenario = builtin_scenario("trot_flat")
+    osqp = SolverSpec("osqp", "osqp", "chip_native", {})
+    neuro = SolverSpec("neuro-55", "neuro", "chip_native", {"iterations": 55})
+    cells, results = [], []
+    # seed: (OSQP's speed error, the emulator's, the emulator's status)
+    cases = {0: (0.02, 0.029, "success"), 1: (0.02, 0.031, "success"),
+             2: (0.02, 0.01, "fell")}
+    for seed, (e_osqp, e_neuro, status) in cases.items():
+        for spec, err, st in ((osqp, e_osqp, "success"), (neuro, e_neuro, status)):
+            cells.append(Cell(scenario, spec, seed, 1.0, "none", 25, None))
+            results.append({"status": st, "mean_speed_error_mps": err, "fall_time_s": 0.5})
+    rows = {r["solver"]: r for r in score_rows(cells, results)}
+    assert TRACKING_FACTOR == 1.5
+    # 0.029 <= 1.5 * 0.02 = 0.03 < 0.031; a fall never counts, however small its error
+    assert rows["neuro-55"]["tracking_successes"] == 1
+    assert rows["neuro-55"]["tracking_reference"] == "osqp"
+    assert rows["osqp"]["tracking_successes"] == 3
