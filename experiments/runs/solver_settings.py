@@ -40,9 +40,12 @@ def osqp_settings(eps: float | None = None, max_iter: int | None = None,
 # error from 75; 100 leaves a margin.
 NEURO_ITERATIONS = {"hard": 1000, "chip_native": 100}
 NEURO_MU_FLOOR_FRACTION = {"hard": 0.01, "chip_native": 1.0}
-# Stages per condensing block (`neuro_solver.condensing`; 0: none). The hard QPs have inequality
-# rows and bounds, which condensing does not take.
-NEURO_CONDENSING_STAGES = {"hard": 0, "chip_native": 0}
+# Stages per condensing block (`neuro_solver.condensing`; 0: none; chip-realisable: the host
+# reparametrises the QP). The hard QPs have inequality rows and bounds, which condensing does not
+# take. On the chip-native QPs blocks of 2 stages walk every scenario of the lab's validation at 55
+# and at 100 iterations, within 1.2x OSQP's speed error on the 10 s trot at N = 25 and N = 100,
+# where no condensing falls at 55 (docs/convergence-lab.md).
+NEURO_CONDENSING_STAGES = {"hard": 0, "chip_native": 2}
 
 
 def neuro_settings(solver: str, precision: str = "fixed", iterations: int | None = None,
