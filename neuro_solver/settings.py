@@ -302,6 +302,10 @@ class HostPreprocessing:
         weight_refresh_ticks: send new weights every this many updates (and whenever a value
             becomes or stops being zero: a contact switch), only the biases in between: the chip
             then solves with the last refresh's weights (1: every update).
+        condensing_stages: 0 solves the QP as given; c >= 1 has the host eliminate the states
+            inside every block of c stages through their dynamics rows first, so the chip solves
+            the same QP as a chain of N / c blocks (`neuro_solver.condensing`; the QP must declare
+            its stage structure and have equality rows only).
     """
 
     preconditioner: PreconditionerMethod = "lava"
@@ -315,10 +319,12 @@ class HostPreprocessing:
     hold_scaling: bool = False
     power_of_two_scaling: bool = False
     weight_refresh_ticks: int = 1
+    condensing_stages: int = 0
 
     def __post_init__(self) -> None:
         _check_int("weight_refresh_ticks", self.weight_refresh_ticks, 1, 10**6)
         _check_choice("preconditioner", self.preconditioner, PreconditionerMethod)
+        _check_int("condensing_stages", self.condensing_stages, 0, 10**4)
         _check_int("ruiz_iterations", self.ruiz_iterations, 0, 100)
         _check_choice("weight_rounding", self.weight_rounding, WeightRounding)
         _check_int("scale_exponent", self.scale_exponent, -40, 40)
@@ -450,7 +456,8 @@ class NeuroSettings:
                 "hold_scaling": h.hold_scaling,
                 "power_of_two_scaling": h.power_of_two_scaling,
                 "weight_refresh_ticks": h.weight_refresh_ticks != 1,
-                "initial_state": a.initial_state != t.algorithm.initial_state}
+                "initial_state": a.initial_state != t.algorithm.initial_state,
+                "condensing_stages": h.condensing_stages > 0}
         labels.update({name: CHIP_REALISABLE for name, used in host.items() if used})
         # priming the synapse buffers with x_0 takes one extra timestep of the same programs
         if a.correct_warm_start_quirk:

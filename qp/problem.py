@@ -37,7 +37,9 @@ HORIZON_KEY = "horizon"
 # The stage structure an exact stage-wise solver (qp.riccati_adapter) reads, with HORIZON_KEY: the
 # variables are [x_0, u_0, ..., x_{N-1}, u_{N-1}, x_N] with this many states and inputs per stage,
 # the equality rows [initial state (n_state); dynamics (n_state per stage); then this many
-# stage-wise rows per stage]. Plain ints, so a QP file's JSON metadata keeps them.
+# stage-wise rows per stage]. Plain ints, so a QP file's JSON metadata keeps them. The first
+# (N + 1) n_state equality rows define the states (x_0 = b_0; x_{k+1} from stage k, with an identity
+# on x_{k+1}), so the emulator's host may also eliminate states through them (its condensing).
 STAGE_N_STATE_KEY = "stage_n_state"
 STAGE_N_INPUT_KEY = "stage_n_input"
 STAGE_N_STAGE_EQ_KEY = "stage_n_stage_eq"

@@ -36,6 +36,8 @@ BENCH_COMMANDS: dict[str, tuple[str, str]] = {
                  "the chip against the CPU's best and OSQP per horizon, whole tick included"),
     "upload": ("experiments.cli.bench_upload",
                "the chip's weight-and-bias upload per tick by design, against tracking"),
+    "lab": ("experiments.cli.bench_lab",
+            "the convergence lab: emulator configurations scored on captured QP sequences"),
 }
 
 

@@ -201,6 +201,10 @@ def add_solver_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--mu-floor-fraction", type=positive_float, default=None,
                    help="neuro: automatic step sizes use mu >= this fraction of lambda (host-side; "
                         "default per formulation: 0.01 hard, 1.0 chip_native)")
+    g.add_argument("--condensing-stages", type=bounded_int(0, MAX_HORIZON_STAGES), default=None,
+                   help="neuro, chip_native: the host eliminates the states inside every block "
+                        "of this many stages before the chip solves (0: none; default per "
+                        "formulation, experiments/runs/solver_settings.py)")
     c = parser.add_argument_group(
         "emulator chip options (each labelled in the results: published / chip-realisable / "
         "extension; README, Chip options)")
@@ -231,7 +235,8 @@ def solver_settings_from_args(solver: str, args: argparse.Namespace) -> Any:
         return piqp_settings(args.piqp_eps)
     return neuro_settings(solver, precision=args.precision, iterations=args.iterations,
                           formulation=args.formulation, mu_floor_fraction=args.mu_floor_fraction,
-                          chip_options=chip_options_from_args(args))
+                          chip_options=chip_options_from_args(args),
+                          condensing_stages=args.condensing_stages)
 
 
 def chip_options_from_args(args: argparse.Namespace) -> dict[str, Any]:

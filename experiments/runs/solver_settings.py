@@ -73,15 +73,23 @@ def formulation_conflict(solver: str, formulation: str, foot_velocity_rows: bool
 # error from 75; 100 leaves a margin.
 NEURO_ITERATIONS = {"hard": 1000, "chip_native": 100}
 NEURO_MU_FLOOR_FRACTION = {"hard": 0.01, "chip_native": 1.0}
+# Stages per condensing block (`neuro_solver.condensing`; 0: none; chip-realisable: the host
+# reparametrises the QP). The hard QPs have inequality rows and bounds, which condensing does not
+# take. On the chip-native QPs blocks of 2 stages walk every scenario of the lab's validation at 55
+# and at 100 iterations, within 1.2x OSQP's speed error on the 10 s trot at N = 25 and N = 100,
+# where no condensing falls at 55 (docs/convergence-lab.md).
+NEURO_CONDENSING_STAGES = {"hard": 0, "chip_native": 2}
 
 
 def neuro_settings(solver: str, precision: str = "fixed", iterations: int | None = None,
                    formulation: str = "hard", mu_floor_fraction: float | None = None,
-                   chip_options: dict[str, Any] | None = None) -> Any:
+                   chip_options: dict[str, Any] | None = None,
+                   condensing_stages: int | None = None) -> Any:
     """Closed-loop settings of the emulator ("neuro") or the textbook PIPG ("pipg"); None for any
-    other solver (its own defaults). The emulator's default budget depends on the formulation;
-    `chip_options` sets further emulator options by name (`NeuroSettings.with_options`: the
-    precision and message options, the upload designs), each labelled in its results."""
+    other solver (its own defaults). The emulator's defaults (budget, condensing) depend on the
+    formulation; `chip_options` sets further emulator options by name
+    (`NeuroSettings.with_options`: the precision and message options, the upload designs), each
+    labelled in its results."""
     if solver == "neuro":
         from neuro_solver.settings import NeuroSettings, StepSizeChoice
 
@@ -90,6 +98,8 @@ def neuro_settings(solver: str, precision: str = "fixed", iterations: int | None
             iterations=NEURO_ITERATIONS[formulation] if iterations is None else iterations,
             step_choice=StepSizeChoice(mu_floor_fraction=NEURO_MU_FLOOR_FRACTION[formulation]
                                        if mu_floor_fraction is None else mu_floor_fraction),
+            condensing_stages=(NEURO_CONDENSING_STAGES[formulation] if condensing_stages is None
+                               else condensing_stages),
             **(chip_options or {}))
     if solver == "pipg":
         from neuro_solver.settings import TextbookPipgSettings

@@ -11,7 +11,6 @@ import pytest
 
 from experiments.benchmarks.qp import (
     BenchQpConfig,
-    iterations_to_tolerance,
     select_spread,
     trace_metrics,
     traced_emulator_solve,
@@ -78,14 +77,15 @@ def test_iterations_to_8_percent_recomputed_from_the_stored_trace(quick_run):
             e = row["emulator"][p]
             gap = np.array(e["trace"]["gap"])
             viol = np.array(e["trace"]["relative_violation"])
-            ok = (np.abs(gap) <= 0.08) & (viol <= 1e-2)
+            raw = np.array(e["trace"]["raw_objective_gap"])  # the paper's criterion
+            ok = (np.abs(raw) <= 0.08) & (viol <= 1e-2)
             first = int(np.argmax(ok)) + 1 if ok.any() else None
             assert e["iterations_to_8_percent"] == first
             settled = next((k for k in range(1, len(ok) + 1) if ok[k - 1:].all()), None)
             assert e["iterations_to_8_percent_settled"] == settled
-            raw = np.array(e["trace"]["raw_objective_gap"])
-            assert e["iterations_to_8_percent_raw_objective"] == iterations_to_tolerance(raw,
-                                                                                         viol)
+            tracked = (np.abs(gap) <= 0.08) & (viol <= 1e-2)  # the tracking-cost gap beside it
+            first_tracked = int(np.argmax(tracked)) + 1 if tracked.any() else None
+            assert e["iterations_to_8_percent_tracking"] == first_tracked
             assert len(gap) == results["config"]["iterations"]
 
 
