@@ -66,18 +66,17 @@ def formulation_conflict(solver: str, formulation: str, foot_velocity_rows: bool
     return None
 
 
-# The emulator's closed-loop budget and step-size choice per formulation, from the measurements
-# in docs/neuro-closed-loop.md (hard QPs) and docs/chip-native-formulation.md (chip-native QPs):
-# on the chip-native QPs mu = lambda in the automatic step sizes (a larger dual step beside the
-# shifted dual warm start) walks the default trot from 55 iterations, within 1.2x OSQP's speed
-# error from 75; 100 leaves a margin.
-NEURO_ITERATIONS = {"hard": 1000, "chip_native": 100}
+# The emulator's closed-loop budget, step-size choice and host condensing per formulation, from
+# the measurements in docs/neuro-closed-loop.md (hard QPs), docs/chip-native-formulation.md and
+# docs/convergence-lab.md (chip-native QPs). On the chip-native QPs: mu = lambda in the automatic
+# step sizes, and the host condenses blocks of 2 stages (`neuro_solver.condensing`;
+# chip-realisable: the host reparametrises the QP; the hard QPs' inequality rows and bounds it does
+# not take). With condensing, the paper's 55 iterations walk every standard scenario (70 of 70
+# cells, 65 within 1.2x OSQP's speed error) and the 10 s trot at N = 25 ... 175 at about half
+# OSQP's speed error; 100 iterations fall at N = 175 (the step schedule doubles the dual step at
+# iteration 63), and without condensing 55 falls.
+NEURO_ITERATIONS = {"hard": 1000, "chip_native": 55}
 NEURO_MU_FLOOR_FRACTION = {"hard": 0.01, "chip_native": 1.0}
-# Stages per condensing block (`neuro_solver.condensing`; 0: none; chip-realisable: the host
-# reparametrises the QP). The hard QPs have inequality rows and bounds, which condensing does not
-# take. On the chip-native QPs blocks of 2 stages walk every scenario of the lab's validation at 55
-# and at 100 iterations, within 1.2x OSQP's speed error on the 10 s trot at N = 25 and N = 100,
-# where no condensing falls at 55 (docs/convergence-lab.md).
 NEURO_CONDENSING_STAGES = {"hard": 0, "chip_native": 2}
 
 

@@ -168,17 +168,17 @@ def test_the_standard_and_budget_suites_cover_what_they_promise():
     assert [(s.solver, s.formulation) for s in standard.solvers] == [
         ("osqp", "hard"), ("piqp", "hard"), ("osqp", "chip_native"), ("riccati", "chip_native"),
         ("neuro", "chip_native")]
-    assert standard.solvers[4].iterations_budget == 100  # the emulator's chip-native default
+    assert standard.solvers[4].iterations_budget == 55  # the emulator's chip-native default
     budget = load_suite("budget")
     assert [s.iterations_budget for s in budget.solvers] == [55, 100, 200, 300, 1000]
     assert [s.name for s in budget.scenarios] == [s.name for s in standard.scenarios]
     # the standard suite's emulator cells are the budget suite's 1000-iteration cells
     assert {s.formulation for s in budget.solvers} == {"chip_native"}
-    # the standard suite's emulator cells are the budget suite's 100-iteration cells
+    # the standard suite's emulator cells are the budget suite's 55-iteration cells
     ours = {c.label.split("/")[0] + str(c.seed): c.config_hash for c in standard.cells()
             if c.solver.label == "neuro-chip"}
     theirs = {c.label.split("/")[0] + str(c.seed): c.config_hash for c in budget.cells()
-              if c.solver.label == "neuro-chip-100"}
+              if c.solver.label == "neuro-chip-55"}
     assert ours == theirs
     hard = load_suite("budget_hard")
     assert {s.formulation for s in hard.solvers} == {"hard"}
@@ -221,7 +221,7 @@ def test_a_suite_names_the_formulation_per_solver(tmp_path):
         {"solver": "neuro", "label": "a", "formulation": "chip_native"},
         {"solver": "neuro", "label": "b"}]}, "suite.toml", tmp_path)
     a, b = suite.solvers
-    assert (a.formulation, a.iterations_budget) == ("chip_native", 100)
+    assert (a.formulation, a.iterations_budget) == ("chip_native", 55)
     assert (b.formulation, b.iterations_budget) == ("hard", 1000)
     cells = suite.cells()
     assert cells[0].config_hash != cells[1].config_hash
