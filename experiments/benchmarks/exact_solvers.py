@@ -28,6 +28,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from experiments.benchmarks.qp_solvers import finite_stats, reused_or_captured
+
 SOLVERS = ("riccati", "kkt", "piqp", "osqp")
 DEFAULT_HORIZONS = (25, 100, 175)
 PIQP_EPS = 1e-6
@@ -49,27 +51,6 @@ def make_exact_bench_solver(name: str) -> Any:
     if name == "osqp":
         return make_solver("osqp", settings=osqp_settings(formulation="chip_native"))
     raise ValueError(f"benchmarked solver {name!r}: expected one of {SOLVERS}")
-
-
-def chip_native_capture(root: Path, horizon: int, duration_s: float) -> Path:
-    """root/N<horizon>/qps: reused when it holds a capture, else a fresh chip-native trot."""
-    from experiments.benchmarks.qp_solvers import capture_chain
-
-    qp_dir = root / f"N{horizon}" / "qps"
-    if (qp_dir / "index.json").is_file():
-        return qp_dir
-    return capture_chain(root / f"N{horizon}", horizon, duration_s, formulation="chip_native")
-
-
-def _stats(values: Any) -> dict[str, float]:
-    import numpy as np
-
-    a = np.asarray(values, dtype=float)
-    a = a[np.isfinite(a)]
-    if a.size == 0:
-        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
-            "max": float(np.max(a))}
 
 
 def bench_chain(qp_dir: Path, accuracy_every: int = 5, passes: int = 1,
@@ -136,10 +117,10 @@ def bench_chain(qp_dir: Path, accuracy_every: int = 5, passes: int = 1,
                                                                 1 + (p + 1) * per_pass]))
                      for p in range(passes)]
         rows[name] = {
-            "update_plus_solve_ms": _stats(total[name][1:]),  # tick 0 is the set-up
-            "solve_ms": _stats(solve_ms[name][1:]), "setup_ms": float(total[name][0]),
+            "update_plus_solve_ms": finite_stats(total[name][1:]),  # tick 0 is the set-up
+            "solve_ms": finite_stats(solve_ms[name][1:]), "setup_ms": float(total[name][0]),
             "best_pass_p50_ms": {"update_plus_solve": min(passes_p50), "solve": min(solve_p50)},
-            "iterations": _stats(iterations[name]), "failures": failures[name],
+            "iterations": finite_stats(iterations[name]), "failures": failures[name],
             "accuracy_ticks": len(x_err[name]),
             "x_rel_error_max": float(max(x_err[name])) if x_err[name] else float("nan"),
             "objective_rel_error_max": float(max(obj_err[name])) if obj_err[name]
@@ -200,8 +181,8 @@ def kkt_library_candidates(qp_dir: Path, ticks: int = KKT_CANDIDATE_TICKS) -> di
         cholmod = f"not installable from PyPI alone ({exc.__class__.__name__}: {exc})"
     return {"ticks": len(times["qdldl"]), "kkt_size": int(upper.shape[0]),
             "kkt_upper_nnz": int(upper.nnz), "qdldl_first_factorisation_ms": analysis_ms,
-            "qdldl_refactor_plus_solve_ms": _stats(times["qdldl"]),
-            "splu_factor_plus_solve_ms": _stats(times["splu"]),
+            "qdldl_refactor_plus_solve_ms": finite_stats(times["qdldl"]),
+            "splu_factor_plus_solve_ms": finite_stats(times["splu"]),
             "splu_over_qdldl_p50": float(np.median(times["splu"]) / np.median(times["qdldl"])),
             "solution_disagreement_rel_max": disagreement,
             "cholmod": cholmod}
@@ -271,7 +252,7 @@ def run_exact_solver_bench(root: Path, horizons: tuple[int, ...] = DEFAULT_HORIZ
         except importlib.metadata.PackageNotFoundError:
             report["solver_packages"][package] = "not installed"
     for horizon in horizons:
-        qp_dir = chip_native_capture(root, horizon, capture_seconds)
+        qp_dir = reused_or_captured(root, horizon, capture_seconds, "chip_native")
         entry = bench_chain(qp_dir, accuracy_every, passes)
         entry["kkt_candidates"] = kkt_library_candidates(qp_dir)
         entry["riccati_profile"] = riccati_profile(qp_dir)

@@ -34,6 +34,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from experiments.benchmarks.qp_solvers import finite_stats, reused_or_captured
+
 SOLVERS = ("osqp", "piqp-1e-3", "piqp-1e-4", "piqp-1e-5", "piqp-1e-4-fresh")
 LOOP_SOLVERS = ("osqp", "piqp-1e-3", "piqp-1e-4", "piqp-1e-5")
 DEFAULT_HORIZONS = (25, 100)
@@ -62,27 +64,6 @@ def make_hard_bench_solver(name: str) -> Any:
 
     solver, settings = bench_solver_settings(name)
     return make_solver(solver, settings=settings)
-
-
-def hard_capture(root: Path, horizon: int, duration_s: float) -> Path:
-    """root/N<horizon>/qps: reused when it holds a capture, else a fresh hard trot (OSQP)."""
-    from experiments.benchmarks.qp_solvers import capture_chain
-
-    qp_dir = root / f"N{horizon}" / "qps"
-    if (qp_dir / "index.json").is_file():
-        return qp_dir
-    return capture_chain(root / f"N{horizon}", horizon, duration_s, formulation="hard")
-
-
-def _stats(values: Any) -> dict[str, float]:
-    import numpy as np
-
-    a = np.asarray(values, dtype=float)
-    a = a[np.isfinite(a)]
-    if a.size == 0:
-        return {"p50": float("nan"), "p95": float("nan"), "p99": float("nan"), "max": float("nan")}
-    return {"p50": float(np.percentile(a, 50)), "p95": float(np.percentile(a, 95)),
-            "p99": float(np.percentile(a, 99)), "max": float(np.max(a))}
 
 
 def bench_hard_chain(qp_dir: Path, accuracy_every: int = 5, passes: int = 1,
@@ -159,14 +140,14 @@ def bench_hard_chain(qp_dir: Path, accuracy_every: int = 5, passes: int = 1,
         passes_p50 = [float(np.median(total[name][1 + p * per_pass:1 + (p + 1) * per_pass]))
                       for p in range(passes)]
         rows[name] = {
-            "update_plus_solve_ms": _stats(total[name][1:]),  # tick 0 is the set-up
-            "update_ms": _stats(update_ms[name][1:]), "solve_ms": _stats(solve_ms[name][1:]),
+            "update_plus_solve_ms": finite_stats(total[name][1:]),  # tick 0 is the set-up
+            "update_ms": finite_stats(update_ms[name][1:]), "solve_ms": finite_stats(solve_ms[name][1:]),
             "setup_ms": float(total[name][0]), "best_pass_p50_ms": min(passes_p50),
-            "iterations": _stats(iterations[name]), "failures": failures[name],
+            "iterations": finite_stats(iterations[name]), "failures": failures[name],
             "statuses": statuses[name], "accuracy_ticks": len(x_err[name]),
-            "cost_gap": _stats(gap[name]),
+            "cost_gap": finite_stats(gap[name]),
             "x_error_max": float(max(x_err[name])) if x_err[name] else float("nan"),
-            "relative_violation": _stats(violation[name]),
+            "relative_violation": finite_stats(violation[name]),
             "feasibility_disagreements": disagreements[name],
         }
     if BASELINE in solvers:
@@ -253,7 +234,7 @@ def run_hard_solver_bench(root: Path, horizons: tuple[int, ...] = DEFAULT_HORIZO
         except importlib.metadata.PackageNotFoundError:
             report["solver_packages"][package] = "not installed"
     for horizon in horizons:
-        qp_dir = hard_capture(root, horizon, capture_seconds)
+        qp_dir = reused_or_captured(root, horizon, capture_seconds, "hard")
         report["horizons"][str(horizon)] = bench_hard_chain(qp_dir, accuracy_every, passes,
                                                             solvers)
     if loop_seconds > 0:

@@ -52,6 +52,27 @@ def capture_chain(out_dir: Path, horizon: int, duration_s: float, formulation: s
     return qp_dir
 
 
+def reused_or_captured(root: Path, horizon: int, duration_s: float, formulation: str) -> Path:
+    """root/N<horizon>/qps: reused when it holds a capture, else a fresh trot of the formulation
+    captured there (`capture_chain`)."""
+    qp_dir = root / f"N{horizon}" / "qps"
+    if (qp_dir / "index.json").is_file():
+        return qp_dir
+    return capture_chain(root / f"N{horizon}", horizon, duration_s, formulation=formulation)
+
+
+def finite_stats(values: Any) -> dict[str, float]:
+    """p50, p95, p99 and max of the finite values (NaN for each when there are none)."""
+    import numpy as np
+
+    a = np.asarray(values, dtype=float)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return {"p50": float("nan"), "p95": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {"p50": float(np.percentile(a, 50)), "p95": float(np.percentile(a, 95)),
+            "p99": float(np.percentile(a, 99)), "max": float(np.max(a))}
+
+
 def run_qp_solver_bench(qp_dir: Path, accuracy_every: int = 5,
                         solvers: tuple[str, ...] = REFERENCE_SOLVERS + LOOP_SOLVERS) -> dict[str, Any]:
     """Time and score every solver along the capture's chain (see the module docstring)."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from experiments.benchmarks.solver import DEFAULT_HORIZONS, run_bench
 from experiments.cli.arg_types import (
@@ -136,61 +137,52 @@ def run_baseline(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_capture_bench(args: argparse.Namespace, bench: Any, table: Any, **options: Any) -> int:
+    """One of the benchmarks along captured chains (--exact-solvers, --hard-solvers): the
+    captures under --capture-root (default OUT-captures beside --out), the table printed, the
+    report with the machine's load and provenance written to --out."""
+    import os
+
+    from experiments.outputs import prepare_output_file, write_json
+    from experiments.runs.provenance import provenance, to_jsonable
+
+    prepare_output_file(args.out, option="--out")
+    if args.capture_root is not None and args.capture_root.exists() and (
+            not args.capture_root.is_dir()):
+        print(f"quadmpc bench solver: --capture-root {args.capture_root}: not a folder",
+              file=sys.stderr)
+        return 2
+    root = args.capture_root if args.capture_root is not None else _capture_folder(args.out)
+    load_before = os.getloadavg()[0]
+    report = bench(root, capture_seconds=args.capture_seconds,
+                   accuracy_every=args.accuracy_every, **options)
+    report["load_average_1min"] = [load_before, os.getloadavg()[0]]
+    report["provenance"] = provenance(0)
+    print(table(report))
+    write_json(args.out, to_jsonable(report))
+    print(f"wrote {args.out}")
+    return 0
+
+
 def run_exact_solvers(args: argparse.Namespace) -> int:
     from experiments.benchmarks.exact_solvers import (
         format_exact_solver_table,
         run_exact_solver_bench,
     )
-    from experiments.outputs import prepare_output_file, write_json
-    from experiments.runs.provenance import provenance, to_jsonable
 
-    prepare_output_file(args.out, option="--out")
-    if args.capture_root is not None and args.capture_root.exists() and (
-            not args.capture_root.is_dir()):
-        print(f"quadmpc bench solver: --capture-root {args.capture_root}: not a folder",
-              file=sys.stderr)
-        return 2
-    import os
-
-    root = args.capture_root if args.capture_root is not None else _capture_folder(args.out)
-    load_before = os.getloadavg()[0]
-    report = run_exact_solver_bench(root, tuple(args.exact_horizons), args.capture_seconds,
-                                    args.accuracy_every, args.exact_passes)
-    report["load_average_1min"] = [load_before, os.getloadavg()[0]]
-    report["provenance"] = provenance(0)
-    print(format_exact_solver_table(report))
-    write_json(args.out, to_jsonable(report))
-    print(f"wrote {args.out}")
-    return 0
+    return _run_capture_bench(args, run_exact_solver_bench, format_exact_solver_table,
+                              horizons=tuple(args.exact_horizons), passes=args.exact_passes)
 
 
 def run_hard_solvers(args: argparse.Namespace) -> int:
-    import os
-
     from experiments.benchmarks.hard_solvers import (
         format_hard_solver_table,
         run_hard_solver_bench,
     )
-    from experiments.outputs import prepare_output_file, write_json
-    from experiments.runs.provenance import provenance, to_jsonable
 
-    prepare_output_file(args.out, option="--out")
-    if args.capture_root is not None and args.capture_root.exists() and (
-            not args.capture_root.is_dir()):
-        print(f"quadmpc bench solver: --capture-root {args.capture_root}: not a folder",
-              file=sys.stderr)
-        return 2
-    root = args.capture_root if args.capture_root is not None else _capture_folder(args.out)
-    load_before = os.getloadavg()[0]
-    report = run_hard_solver_bench(root, tuple(args.hard_horizons), args.capture_seconds,
-                                   args.accuracy_every, args.hard_passes,
-                                   loop_seconds=args.hard_loop_seconds)
-    report["load_average_1min"] = [load_before, os.getloadavg()[0]]
-    report["provenance"] = provenance(0)
-    print(format_hard_solver_table(report))
-    write_json(args.out, to_jsonable(report))
-    print(f"wrote {args.out}")
-    return 0
+    return _run_capture_bench(args, run_hard_solver_bench, format_hard_solver_table,
+                              horizons=tuple(args.hard_horizons), passes=args.hard_passes,
+                              loop_seconds=args.hard_loop_seconds)
 
 
 def run(args: argparse.Namespace) -> int:
