@@ -1019,3 +1019,14 @@ def test_fuzz_cli_numeric_options_quick(case):
 def test_fuzz_cli_numeric_options_full(case):
     _parser_once()
     _cli_case(*case)
+
+
+@pytest.mark.parametrize("option", ["--vx=--", "--push=--", "--mu-floor-fraction=--"])
+def test_an_option_given_the_double_dash_is_a_missing_argument(option, capsys):
+    """Python 3.11's argparse reads `--opt=--` as an empty list past the option's type (the
+    fuzzer's find): refused as a missing argument, exit 2, one line naming the option."""
+    from experiments.cli.main import main
+
+    assert main(["walk", option, "--no-record"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and option.split("=")[0] in err and "expected one argument" in err

@@ -51,6 +51,20 @@ class OneLineErrorParser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # type: ignore[override]
         raise _ParseError(f"{self.prog}: error: {message} (see {self.prog} --help)")
 
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        """argparse (3.11) reads `--opt=--` as an empty list that skips the option's type: such a
+        value is refused here as a missing argument, like `--opt` alone."""
+        parsed, extras = super().parse_known_args(args, namespace)
+        for action in self._actions:
+            value = getattr(parsed, action.dest, None)
+            single = isinstance(action, argparse._StoreAction) and action.nargs is None
+            appended = isinstance(action, argparse._AppendAction) and action.nargs is None
+            if ((single and isinstance(value, list) and not isinstance(action.default, list))
+                    or (appended and isinstance(value, list)
+                        and any(isinstance(v, list) for v in value))):
+                self.error(f"argument {'/'.join(action.option_strings)}: expected one argument")
+        return parsed, extras
+
 
 def _input_errors() -> tuple[type[BaseException], ...]:
     """Error classes that mean bad input (exit 2) wherever a command raises them."""
