@@ -170,10 +170,9 @@ def test_the_standard_and_budget_suites_cover_what_they_promise():
         ("neuro", "chip_native")]
     assert standard.solvers[4].iterations_budget == 55  # the emulator's chip-native default
     budget = load_suite("budget")
-    assert [s.iterations_budget for s in budget.solvers] == [55, 100, 200, 300, 1000]
+    assert [s.iterations_budget for s in budget.solvers] == [None, 25, 40, 55, 75, 100]
     assert [s.name for s in budget.scenarios] == [s.name for s in standard.scenarios]
-    # the standard suite's emulator cells are the budget suite's 1000-iteration cells
-    assert {s.formulation for s in budget.solvers} == {"chip_native"}
+    assert {s.formulation for s in budget.solvers} == {"chip_native"}  # OSQP beside, same QPs
     # the standard suite's emulator cells are the budget suite's 55-iteration cells
     ours = {c.label.split("/")[0] + str(c.seed): c.config_hash for c in standard.cells()
             if c.solver.label == "neuro-chip"}
