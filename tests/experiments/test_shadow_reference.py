@@ -31,6 +31,7 @@ def capture(tmp_path_factory):
     return load_capture(root / "qps")
 
 
+@pytest.mark.slow  # a captured walk and a tight Clarabel per QP: ~7 s on a cold clone
 def test_piqp_reference_matches_tight_clarabel_on_captured_qps(capture):
     reference = make_reference_solver("piqp")
     checked = 0
@@ -56,6 +57,7 @@ def test_piqp_reference_matches_tight_clarabel_on_captured_qps(capture):
     assert checked >= 20
 
 
+@pytest.mark.slow  # a captured walk and a tight Clarabel per QP: ~7 s on a cold clone
 def test_reference_duals_satisfy_stationarity(capture):
     """The duals the adapter returns are in the QP's convention (P x + q + A'y + G'z + y_b = 0)."""
     entry = capture.entries[len(capture.entries) // 2]
