@@ -241,16 +241,12 @@ def run_exact_solver_bench(root: Path, horizons: tuple[int, ...] = DEFAULT_HORIZ
                            passes: int = 1) -> dict[str, Any]:
     """Every horizon's capture (made or reused), its side-by-side chain, the KKT candidates and
     the Riccati profile."""
-    import importlib.metadata
+    from experiments.runs.provenance import package_versions
 
     report: dict[str, Any] = {"benchmark": "exact-solvers", "piqp_eps": PIQP_EPS,
                               "solvers": list(SOLVERS), "horizons": {},
-                              "solver_packages": {}}
-    for package in ("piqp", "qdldl", "numba", "osqp", "clarabel", "scipy"):
-        try:
-            report["solver_packages"][package] = importlib.metadata.version(package)
-        except importlib.metadata.PackageNotFoundError:
-            report["solver_packages"][package] = "not installed"
+                              "solver_packages": package_versions(
+                                  ("piqp", "qdldl", "numba", "osqp", "clarabel", "scipy"))}
     for horizon in horizons:
         qp_dir = reused_or_captured(root, horizon, capture_seconds, "chip_native")
         entry = bench_chain(qp_dir, accuracy_every, passes)

@@ -224,15 +224,11 @@ def run_hard_solver_bench(root: Path, horizons: tuple[int, ...] = DEFAULT_HORIZO
                           loop_seconds: float = 0.0) -> dict[str, Any]:
     """Every horizon's capture (made or reused) and its side-by-side chain; with `loop_seconds`
     > 0 also the closed loop side by side at each horizon (`closed_loop_side_by_side`)."""
-    import importlib.metadata
+    from experiments.runs.provenance import package_versions
 
     report: dict[str, Any] = {"benchmark": "hard-solvers", "solvers": list(solvers),
-                              "horizons": {}, "solver_packages": {}}
-    for package in ("osqp", "piqp", "clarabel", "scipy", "numpy"):
-        try:
-            report["solver_packages"][package] = importlib.metadata.version(package)
-        except importlib.metadata.PackageNotFoundError:
-            report["solver_packages"][package] = "not installed"
+                              "horizons": {}, "solver_packages": package_versions(
+                                  ("osqp", "piqp", "clarabel", "scipy", "numpy"))}
     for horizon in horizons:
         qp_dir = reused_or_captured(root, horizon, capture_seconds, "hard")
         report["horizons"][str(horizon)] = bench_hard_chain(qp_dir, accuracy_every, passes,

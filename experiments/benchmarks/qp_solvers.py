@@ -62,15 +62,15 @@ def reused_or_captured(root: Path, horizon: int, duration_s: float, formulation:
 
 
 def finite_stats(values: Any) -> dict[str, float]:
-    """p50, p95, p99 and max of the finite values (NaN for each when there are none)."""
+    """`sim.metrics.percentiles` (p50, p99, max) of the finite values, and their p95 (NaN for
+    each when there are none)."""
     import numpy as np
+
+    from sim.metrics import percentiles
 
     a = np.asarray(values, dtype=float)
     a = a[np.isfinite(a)]
-    if a.size == 0:
-        return {"p50": float("nan"), "p95": float("nan"), "p99": float("nan"), "max": float("nan")}
-    return {"p50": float(np.percentile(a, 50)), "p95": float(np.percentile(a, 95)),
-            "p99": float(np.percentile(a, 99)), "max": float(np.max(a))}
+    return {**percentiles(a), "p95": float(np.percentile(a, 95)) if a.size else float("nan")}
 
 
 def run_qp_solver_bench(qp_dir: Path, accuracy_every: int = 5,
@@ -85,7 +85,6 @@ def run_qp_solver_bench(qp_dir: Path, accuracy_every: int = 5,
     from mpc.stage_layout import StageLayout
     from qp.clarabel_adapter import ClarabelSettings
     from qp.registry import solve_once
-    from sim.metrics import percentiles
 
     if accuracy_every < 1:
         raise ValueError(f"accuracy_every must be >= 1, got {accuracy_every}")
@@ -135,18 +134,14 @@ def run_qp_solver_bench(qp_dir: Path, accuracy_every: int = 5,
             objective_err = (result.objective - truth.objective) / max(abs(tracking), 1e-12)
             x_err = float(np.max(np.abs(result.x - truth.x) / unit))
             accuracy[name].append((objective_err, x_err))
-    def finite_percentiles(values: list[float]) -> dict[str, float]:
-        a = np.asarray(values, dtype=float)
-        return percentiles(a[np.isfinite(a)])
-
     rows = {}
     for name in solvers:
         acc = np.array(accuracy[name]) if accuracy[name] else np.full((0, 2), np.nan)
         obj = acc[:, 0] if acc.size else np.array([np.nan])
         rows[name] = {
             "group": "reference" if name in REFERENCE_SOLVERS else "loop",
-            "tick_ms": finite_percentiles(times[name]),
-            "iterations": finite_percentiles(iterations[name]),
+            "tick_ms": finite_stats(times[name]),
+            "iterations": finite_stats(iterations[name]),
             "failures": failures[name], "accuracy_ticks": int(len(accuracy[name])),
             "objective_rel_error_max": float(np.max(np.abs(obj))) if acc.size else float("nan"),
             "cost_gap": {"p50": float(np.median(obj)) if acc.size else float("nan"),
