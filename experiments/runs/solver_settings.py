@@ -11,9 +11,12 @@ from dataclasses import replace
 from typing import Any
 
 # OSQP's fixed rho per formulation: the hard QPs' 0.003 (docs/osqp-settings.md); on the
-# equality-only chip-native QPs rho = 1 converges in p50 25 / p99 50 iterations where 0.003
-# needs p50 1550 (docs/chip-native-formulation.md).
-OSQP_RHO = {"hard": 0.003, "chip_native": 1.0}
+# equality-only chip-native QPs 10: on 10 s trot captures it converges in 30 iterations at
+# N = 25, 100 and 175 (p99 40, 40, 30) to 2e-5 ... 2e-3 of the exact solution, where rho = 1
+# (effectively rho / c with the cost scale c of the first, standing QP) ran into the cap of 50 at
+# N >= 100 and stopped 4e-2 (N = 100) and 4e-1 (N = 175) away from it
+# (docs/chip-native-formulation.md).
+OSQP_RHO = {"hard": 0.003, "chip_native": 10.0}
 # OSQP's iteration cap per formulation: 25 on the hard QPs walks the default trot and the built-in
 # scenarios as 30 and 50 did, with the p99 solve at 25 iterations (docs/osqp-settings.md); the
 # chip-native QPs keep the 50 they were measured with (docs/chip-native-formulation.md).
