@@ -53,7 +53,9 @@ MAX_EXPONENT_SPREAD = 24
 
 def quantise_weights(data: np.ndarray, rounding: WeightRounding = "floor") -> tuple[np.ndarray, int]:
     """8-bit even mantissas and one block exponent for a synapse matrix's data array: "floor" as
-    lava's host code, "nearest" our host-side option (docs/loihi2-fixed-point.md, section 3.3)."""
+    lava's host code, "nearest" our host-side option, whose mantissas are clipped to +-126 (a
+    max |M| within 1 LSB of a power of two rounds to +-128, which no even mantissa of 7 bits'
+    magnitude holds; docs/loihi2-fixed-point.md, section 3.3)."""
     if rounding == "floor":
         m, e = to_fixed(data, WEIGHT_BITS)
         return force_even(m), e
@@ -64,7 +66,7 @@ def quantise_weights(data: np.ndarray, rounding: WeightRounding = "floor") -> tu
     e = block_exponent(max_abs, WEIGHT_BITS)
     m = (2 * np.rint(v / 2.0 ** (e + 1))).astype(np.int64)
     limit = 2 ** (WEIGHT_BITS - 1) - 2
-    return np.clip(m, -(limit + 2), limit), e
+    return np.clip(m, -limit, limit), e
 
 
 @dataclass(frozen=True)
@@ -220,6 +222,14 @@ class QuantisedProblem:
         return self.Q_layers is not None
 
 
+def overflowing_weights(Q_m: np.ndarray, A_m: np.ndarray, G_m: np.ndarray) -> tuple[str, ...]:
+    """"Q_weights", ... for each matrix holding a mantissa of magnitude 2**7 (floor rounding of a
+    max |M| that is an exact power of two): no 8-bit even mantissa, so the chip's behaviour is
+    unknown; flagged like the vectors' 2**23."""
+    return tuple(f"{name}_weights" for name, m in (("Q", Q_m), ("A", A_m), ("G", G_m))
+                 if m.size and np.max(np.abs(m)) >= 2 ** (WEIGHT_BITS - 1))
+
+
 RowGroups = tuple[tuple[np.ndarray, int], tuple[np.ndarray, int], tuple[np.ndarray, int]]
 
 
@@ -243,16 +253,12 @@ def quantise_problem(pre: PreconditionedProblem, weight_rounding: WeightRounding
     # Exponents of empty matrices are meaningless: leave them out of the correction.
     c = min([Q_e] + ([A_e] if pre.n_eq else []) + ([G_e] if pre.n_ineq else []))
     A_e, G_e = (A_e if pre.n_eq else c), (G_e if pre.n_ineq else c)
-    # A max|M| that is an exact power of two gives mantissa 2**7 under floor: not an 8-bit
-    # signed weight. Flag it like the vectors' 2**23 (the chip's behaviour is unknown).
-    weight_over = [name for name, m in (("Q", Q_m), ("A", A_m), ("G", G_m))
-                   if m.size and np.max(np.abs(m)) >= 2 ** (WEIGHT_BITS - 1)]
     P, p_over = quantise_vector(pre.p)
     K, k_over = quantise_vector(pre.k)
     H, h_over = quantise_rhs_with_inf(pre.h)
     lb, ub = quantise_bounds(pre.lb, pre.ub)
-    overflow = tuple(n for n, f in (("p", p_over), ("k", k_over), ("h", h_over)) if f) + tuple(
-        f"{n}_weights" for n in weight_over)
+    overflow = (tuple(n for n, f in (("p", p_over), ("k", k_over), ("h", h_over)) if f)
+                + overflowing_weights(Q_m, A_m, G_m))
     layers: dict[str, WeightLayers | None] = {"Q": None, "A": None, "G": None}
     if groups is not None or weight_synapses > 1:
         groups = groups or weight_row_groups(pre, "matrix")

@@ -54,6 +54,31 @@ def test_default_schedules_match_spec():
     assert alpha_halving_timesteps(AlphaSchedule(0, 100, 0), 600) == []  # d_idx 0 -> 1, odd
 
 
+def test_nearest_rounding_clips_a_negative_power_of_two_maximum_to_minus_126():
+    """max |M| = 1 = 2**0: e = 0 - 8 + 1 = -7, so -1 is -128 LSB and -0.996 (-127.5 LSB) rounds
+    to -128 as well; both are clipped to -126, the 8-bit even mantissa of 7 bits' magnitude, as
+    +1 (+128 LSB) is to +126. 0.25 is 32 LSB exactly."""
+    m, e = quantise_weights(np.array([-1.0, -127.5 / 128, 0.25, 1.0]), "nearest")
+    assert e == -7 and m.tolist() == [-126, -126, 32, 126]
+
+
+def test_a_negative_power_of_two_maximum_stays_faithful_under_nearest_rounding():
+    """The closed loop's rounding on a QP whose largest |A| entry is -1 (no Ruiz: A_pre = A)."""
+    from neuro_solver.adapter import NeuroSolver
+    from neuro_solver.settings import NeuroSettings
+    from qp.problem import make_qp
+
+    qp = make_qp(np.diag([0.75, 0.5]), np.array([0.3, -0.7]), np.array([[-1.0, 0.5]]),
+                 np.array([0.3]))
+    solver = NeuroSolver(NeuroSettings().with_options(ruiz_iterations=0, iterations=2,
+                                                      weight_rounding="nearest"))
+    solver.setup(qp)
+    assert solver.quantised.A_m.tolist() == [-126, 64]
+    result = solver.solve()
+    assert list(result.counters["vector_overflow"]) == []  # before the fix: ["A_weights"]
+    assert result.extras["faithful_to_loihi"]
+
+
 def test_power_of_two_weight_maximum_is_flagged():
     from neuro_solver.adapter import NeuroSolver
     from neuro_solver.settings import NeuroSettings
