@@ -26,13 +26,14 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from neuro_solver.condensing import Condensing
+from neuro_solver.condensing import Condensing, StageStructure
 from neuro_solver.curvature import (
     CurvatureBounds,
     estimate_curvature,
     quantised_step_sizes,
     theory_step_sizes,
 )
+from neuro_solver.deadband import Deadband, deadband_by_stage, hold_within_deadband
 from neuro_solver.engine import FixedPointEngine, FloatEngine
 from neuro_solver.exceptions import (
     CondensingError,
@@ -320,12 +321,13 @@ class NeuroSolver(_PipgWorkspace):
         self.network: Network | None = None
         self._engine: FixedPointEngine | FloatEngine | None = None
         self._vector_overflow: tuple[str, ...] = ()
-        self.quantised: QuantisedProblem | None = None
+        self.quantised: QuantisedProblem | None = None  # the network the chip holds
         self.upload: UploadCount | None = None  # the writes of the last load (fixed point)
         self.weights_refreshed = True
         self._refresh_pre: PreconditionedProblem | None = None
         self._since_refresh = 0
         self._row_groups: RowGroups | None = None
+        self._deadband: Deadband = 0
         self._neuron_order: NeuronOrder | None = None
 
     def _condensing_for(self, qp: QP) -> Condensing | None:
@@ -401,10 +403,15 @@ class NeuroSolver(_PipgWorkspace):
         net = self.network
         assert net is not None  # internal invariant
         if fixed:
-            quant = quantise_problem(pre, h.weight_rounding, o.weight_synapses, self._row_groups)
+            if first:
+                self._deadband = self._weight_deadband()
+            before = None if first else self.quantised
+            quant = hold_within_deadband(
+                before,
+                quantise_problem(pre, h.weight_rounding, o.weight_synapses, self._row_groups),
+                self._deadband)
             net.load_fixed(quant, pre.has_bounds)
-            self.upload = (None if quant.layered else
-                           count_upload(None if first else self.quantised, quant))
+            self.upload = None if quant.layered else count_upload(before, quant)
             self.quantised = quant
             self._vector_overflow = quant.vector_overflow
         else:
@@ -421,6 +428,31 @@ class NeuroSolver(_PipgWorkspace):
                 self._engine = FloatEngine(net, self.alpha, self.beta, a.alpha_schedule,
                                            a.beta_schedule, count_events=count,
                                            correct_warm_start_quirk=a.correct_warm_start_quirk)
+
+    def _weight_deadband(self) -> Deadband:
+        """The dead-band of every stored weight: `cost_deadband_lsb` on Q (when set),
+        `weight_deadband_lsb` elsewhere, 0 on the variables of the first `deadband_exact_stages`
+        stages (their stage through the condensing's map).
+
+        Raises:
+            NeuroSolverError: exact stages asked for on a QP that declares no stages.
+        """
+        h, pre, qp = self.settings.host, self._pre, self._qp
+        assert pre is not None and qp is not None  # internal invariant
+        cost = h.weight_deadband_lsb if h.cost_deadband_lsb is None else h.cost_deadband_lsb
+        if not h.deadband_exact_stages:
+            return (cost, h.weight_deadband_lsb, h.weight_deadband_lsb)
+        try:
+            structure = StageStructure.of(qp)
+        except CondensingError as exc:
+            raise NeuroSolverError(f"deadband_exact_stages={h.deadband_exact_stages} needs a QP "
+                                   f"that declares its stages: {exc}") from exc
+        columns = (np.arange(qp.n_variables) if self._condensing is None
+                   else self._condensing.free)
+        stage = structure.stage_of(columns)
+        return deadband_by_stage(tuple(stage[p.indices] for p in (
+            pre.Q_pattern, pre.A_pattern, pre.G_pattern)), cost, h.weight_deadband_lsb,
+            h.deadband_exact_stages)
 
     @property
     def kernel_layout(self) -> str:

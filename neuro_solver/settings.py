@@ -26,6 +26,8 @@ WeightRounding = Literal["floor", "nearest"]
 WeightExponents = Literal["matrix", "block", "row"]
 TextbookSchedule = Literal["constant", "theory"]
 MAX_WEIGHT_SYNAPSES = 3
+# An 8-bit even mantissa spans 252 LSB (-126 ... 126): a wider dead-band would hold any weight.
+MAX_WEIGHT_DEADBAND_LSB = 252
 
 # What every option is, against Intel's solver as released ("published"): "chip-realisable" (the
 # same neuron programs, another mapping, host-side values or more synapses), "extension" (needs
@@ -302,6 +304,16 @@ class HostPreprocessing:
         weight_refresh_ticks: send new weights every this many updates (and whenever a value
             becomes or stops being zero: a contact switch), only the biases in between: the chip
             then solves with the last refresh's weights (1: every update).
+        weight_deadband_lsb: 0 writes every weight mantissa that changed; d > 0 writes one only
+            when this update's mantissa differs from the one the chip holds by more than d LSB of
+            the matrix's exponent, so the chip solves with weights within d LSB of this update's
+            quantisation (fixed precision, published weights; the mantissas are even, so d = 1
+            holds nothing). An exponent change rewrites the matrix (`neuro_solver.deadband`).
+        cost_deadband_lsb: the cost matrix Q's own dead-band (None: `weight_deadband_lsb`): the
+            closed loop tolerates a far wider one on Q than on the dynamics rows A.
+        deadband_exact_stages: with a dead-band, the weights on the variables of the horizon's
+            first this many stages are written whenever they change (d = 0 there): they set the
+            plan the robot applies. The QP must declare its stages (`qp.problem.HORIZON_KEY`).
         condensing_stages: 0 solves the QP as given; c >= 1 has the host eliminate the states
             inside every block of c stages through their dynamics rows first, so the chip solves
             the same QP as a chain of N / c blocks (`neuro_solver.condensing`; the QP must declare
@@ -319,16 +331,33 @@ class HostPreprocessing:
     hold_scaling: bool = False
     power_of_two_scaling: bool = False
     weight_refresh_ticks: int = 1
+    weight_deadband_lsb: int = 0
+    cost_deadband_lsb: int | None = None
+    deadband_exact_stages: int = 0
     condensing_stages: int = 0
 
     def __post_init__(self) -> None:
         _check_int("weight_refresh_ticks", self.weight_refresh_ticks, 1, 10**6)
+        _check_int("weight_deadband_lsb", self.weight_deadband_lsb, 0, MAX_WEIGHT_DEADBAND_LSB)
+        if self.cost_deadband_lsb is not None:
+            _check_int("cost_deadband_lsb", self.cost_deadband_lsb, 0, MAX_WEIGHT_DEADBAND_LSB)
+        _check_int("deadband_exact_stages", self.deadband_exact_stages, 0, 10**4)
+        if self.deadband_exact_stages and not self.has_deadband:
+            raise SettingsError(f"deadband_exact_stages={self.deadband_exact_stages} grades a "
+                                "weight dead-band: it needs weight_deadband_lsb or "
+                                f"cost_deadband_lsb > 0, got {self.weight_deadband_lsb} and "
+                                f"{self.cost_deadband_lsb}")
         _check_choice("preconditioner", self.preconditioner, PreconditionerMethod)
         _check_int("condensing_stages", self.condensing_stages, 0, 10**4)
         _check_int("ruiz_iterations", self.ruiz_iterations, 0, 100)
         _check_choice("weight_rounding", self.weight_rounding, WeightRounding)
         _check_int("scale_exponent", self.scale_exponent, -40, 40)
         _check_type("step_choice", self.step_choice, StepSizeChoice)
+
+    @property
+    def has_deadband(self) -> bool:
+        """Some weight is held within a dead-band (`neuro_solver.deadband`)."""
+        return bool(self.weight_deadband_lsb or self.cost_deadband_lsb)
 
 
 @dataclass(frozen=True)
@@ -358,10 +387,14 @@ class ChipOptions:
             _check_type("sigma_delta", self.sigma_delta, SigmaDelta)
 
     @property
+    def published_weights(self) -> bool:
+        """One exponent per matrix and one synapse per weight (Intel's quantiser)."""
+        return self.weight_exponents == "matrix" and self.weight_synapses == 1
+
+    @property
     def published(self) -> bool:
-        """One exponent per matrix, one synapse per weight, plain messages (Intel's solver)."""
-        return (self.weight_exponents == "matrix" and self.weight_synapses == 1
-                and self.sigma_delta is None)
+        """Published weights and plain messages (Intel's solver)."""
+        return self.published_weights and self.sigma_delta is None
 
 
 @dataclass(frozen=True)
@@ -412,6 +445,16 @@ class NeuroSettings:
                                 f"weight_rounding='nearest' (a floor-rounded first synapse leaves "
                                 f"residuals the next one cannot hold), got "
                                 f"{self.host.weight_rounding!r}")
+        if self.host.has_deadband and (self.algorithm.precision != "fixed"
+                                       or not options.published_weights):
+            raise SettingsError(f"the weight dead-band (weight_deadband_lsb="
+                                f"{self.host.weight_deadband_lsb}, cost_deadband_lsb="
+                                f"{self.host.cost_deadband_lsb}) holds the mantissas of the "
+                                "published quantiser (fixed precision, one exponent per matrix, "
+                                f"one synapse per weight), got precision="
+                                f"{self.algorithm.precision!r}, weight_exponents="
+                                f"{options.weight_exponents!r}, weight_synapses="
+                                f"{options.weight_synapses}")
         if options.sigma_delta is not None and self.algorithm.precision != "fixed":
             raise SettingsError("sigma_delta coding runs in fixed precision, got "
                                 f"precision={self.algorithm.precision!r}")
@@ -456,6 +499,9 @@ class NeuroSettings:
                 "hold_scaling": h.hold_scaling,
                 "power_of_two_scaling": h.power_of_two_scaling,
                 "weight_refresh_ticks": h.weight_refresh_ticks != 1,
+                "weight_deadband_lsb": h.weight_deadband_lsb > 0,
+                "cost_deadband_lsb": h.cost_deadband_lsb is not None,
+                "deadband_exact_stages": h.deadband_exact_stages > 0,
                 "initial_state": a.initial_state != t.algorithm.initial_state,
                 "condensing_stages": h.condensing_stages > 0}
         labels.update({name: CHIP_REALISABLE for name, used in host.items() if used})

@@ -37,6 +37,12 @@ from neuro_solver.settings import (
     ({"iterations": 2.5}, "2.5"),
     ({"weight_synapses": 2}, "needs weight_rounding='nearest'"),
     ({"backend": "scipy"}, "unknown emulator option(s) ['backend']"),
+    ({"weight_deadband_lsb": -1}, "weight_deadband_lsb must be an int in [0, 252], got -1"),
+    ({"weight_deadband_lsb": 2, "precision": "float"}, "got precision='float'"),
+    ({"weight_deadband_lsb": 2, "weight_exponents": "row"}, "weight_exponents='row'"),
+    ({"deadband_exact_stages": 2}, "cost_deadband_lsb > 0, got 0 and None"),
+    ({"cost_deadband_lsb": 300}, "cost_deadband_lsb must be an int in [0, 252], got 300"),
+    ({"cost_deadband_lsb": 8, "precision": "float"}, "cost_deadband_lsb=8) holds"),
 ])
 def test_invalid_neuro_settings(kwargs, text):
     with pytest.raises(SettingsError, match=re.escape(text)):
@@ -87,3 +93,11 @@ def test_invalid_parts(factory, text):
 def test_step_size_from_value_rounds_down():
     s = StepSize.from_value(0.6134)
     assert s.value <= 0.6134 and s.mantissa < 256 and s == StepSize(157, -8)
+
+
+def test_the_weight_deadband_is_a_chip_realisable_host_choice():
+    labels = NeuroSettings.closed_loop(weight_deadband_lsb=4, cost_deadband_lsb=16,
+                                       deadband_exact_stages=4).option_labels()
+    assert {labels[n] for n in ("weight_deadband_lsb", "cost_deadband_lsb",
+                                "deadband_exact_stages")} == {"chip-realisable"}
+    assert "weight_deadband_lsb" not in NeuroSettings.closed_loop().option_labels()
