@@ -14,11 +14,12 @@ from experiments.exceptions import ConfigError
 # imports it while it builds its parser).
 MAX_REFINE_PASSES = 100  # solve --refine: each pass is one more emulator run; 3 reach float64 noise
 MAX_OSQP_ITERATIONS = 10**7  # --osqp-max-iter (OSQP's own counter is a C integer)
-# Mirrors of mpc.config.MAX_HORIZON_STAGES and neuro_solver.settings.MAX_ITERATIONS for the parser
-# (importing the model would slow every command's start); tests/test_hostile_inputs.py keeps them
-# equal, and the configs check their own again.
+# Mirrors of mpc.config.MAX_HORIZON_STAGES and neuro_solver.settings.MAX_ITERATIONS and
+# MAX_WEIGHT_DEADBAND_LSB for the parser (importing the model would slow every command's start);
+# tests/test_hostile_inputs.py keeps them equal, and the configs check their own again.
 MAX_HORIZON_STAGES = 1000
 MAX_PIPG_ITERATIONS = 10**7
+MAX_WEIGHT_DEADBAND_LSB = 252
 # What one MPC stage holds at run time: an upper estimate with margin, not a measurement (the QP's
 # blocks, about 2000 stored entries a stage, in P, A, the builder's copies and a solver's
 # factorisation or network, the plan and the linearisation); the bench soak's 245 MiB at N = 25 is

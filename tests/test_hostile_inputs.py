@@ -507,10 +507,11 @@ def test_binary_or_huge_toml_names_the_file(tmp_path, capsys):
 def test_the_parsers_mirrors_of_the_bounds_are_the_configs_own():
     from experiments import limits
     from mpc.config import MAX_HORIZON_STAGES
-    from neuro_solver.settings import MAX_ITERATIONS
+    from neuro_solver.settings import MAX_ITERATIONS, MAX_WEIGHT_DEADBAND_LSB
 
     assert limits.MAX_HORIZON_STAGES == MAX_HORIZON_STAGES
     assert limits.MAX_PIPG_ITERATIONS == MAX_ITERATIONS
+    assert limits.MAX_WEIGHT_DEADBAND_LSB == MAX_WEIGHT_DEADBAND_LSB
     assert set(limits.bounds()) >= {"--horizon", "--iterations", "--refine", "--osqp-max-iter", "terrain"}
 
 

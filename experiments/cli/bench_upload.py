@@ -1,13 +1,18 @@
 """The chip's weight-and-bias upload per tick under each upload design (full re-upload, changed
-values only, power-of-two scaling, weights refreshed every K ticks) against the walk's tracking,
-per horizon; prints a table and writes bench_upload.json."""
+values only, power-of-two scaling, weights refreshed every K ticks, a weight dead-band) against
+the walk's tracking, per horizon; prints a table and writes bench_upload.json."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from experiments.cli.arg_types import positive_float, positive_int_list
+from experiments.cli.arg_types import (
+    nonnegative_float,
+    nonnegative_int,
+    positive_float,
+    positive_int_list,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -19,6 +24,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="simulated seconds per walk")
     parser.add_argument("--designs", default=",".join(DESIGNS),
                         help=f"comma-separated, of {', '.join(DESIGNS)}")
+    parser.add_argument("--seed", type=nonnegative_int, default=0,
+                        help="seed of the initial joint noise (no effect without it)")
+    parser.add_argument("--initial-joint-noise", type=nonnegative_float, default=0.0,
+                        help="std of a seeded perturbation of the initial joint angles [rad]")
     parser.add_argument("--out", type=Path, default=Path("runs/bench_upload"),
                         help="folder for bench_upload.json and the walks' outputs")
 
@@ -36,7 +45,8 @@ def run(args: argparse.Namespace) -> int:
     if "changed" not in designs:
         designs = ("changed", *designs)  # the ratios' baseline
     out = prepare_output_dir(args.out, option="--out")
-    report = run_upload_bench(tuple(args.horizons), args.duration, out, designs)
+    report = run_upload_bench(tuple(args.horizons), args.duration, out, designs, args.seed,
+                              args.initial_joint_noise)
     path = write_json(out / "bench_upload.json", to_jsonable(report))
     print(format_upload_table(report))
     print(f"\nwritten: {path}")

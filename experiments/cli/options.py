@@ -16,7 +16,12 @@ from experiments.cli.arg_types import (
     positive_float,
     positive_int,
 )
-from experiments.limits import MAX_HORIZON_STAGES, MAX_OSQP_ITERATIONS, MAX_PIPG_ITERATIONS
+from experiments.limits import (
+    MAX_HORIZON_STAGES,
+    MAX_OSQP_ITERATIONS,
+    MAX_PIPG_ITERATIONS,
+    MAX_WEIGHT_DEADBAND_LSB,
+)
 from experiments.runs.solver_settings import (
     formulation_conflict,
     neuro_settings,
@@ -225,6 +230,18 @@ def add_solver_arguments(parser: argparse.ArgumentParser) -> None:
     c.add_argument("--weight-refresh-ticks", type=positive_int, default=None, metavar="K",
                    help="neuro: upload new weights every K ticks, only the biases in between "
                         "(chip-realisable; the chip solves with stale weights)")
+    c.add_argument("--weight-deadband", type=bounded_int(0, MAX_WEIGHT_DEADBAND_LSB),
+                   default=None, metavar="LSB",
+                   help="neuro: upload a weight only when it moved by more than LSB from the one "
+                        "the chip holds (chip-realisable; held weights within LSB of this tick's)")
+    c.add_argument("--cost-deadband", type=bounded_int(0, MAX_WEIGHT_DEADBAND_LSB), default=None,
+                   metavar="LSB",
+                   help="neuro: the cost matrix Q's own dead-band, else --weight-deadband's "
+                        "(chip-realisable)")
+    c.add_argument("--deadband-exact-stages", type=bounded_int(1, MAX_HORIZON_STAGES),
+                   default=None, metavar="S",
+                   help="neuro, with a dead-band: every changed weight on the first S "
+                        "stages' variables is uploaded (chip-realisable)")
 
 
 def solver_settings_from_args(solver: str, args: argparse.Namespace) -> Any:
@@ -256,4 +273,10 @@ def chip_options_from_args(args: argparse.Namespace) -> dict[str, Any]:
         options["power_of_two_scaling"] = True
     if args.weight_refresh_ticks is not None:
         options["weight_refresh_ticks"] = args.weight_refresh_ticks
+    if args.weight_deadband is not None:
+        options["weight_deadband_lsb"] = args.weight_deadband
+    if args.cost_deadband is not None:
+        options["cost_deadband_lsb"] = args.cost_deadband
+    if args.deadband_exact_stages is not None:
+        options["deadband_exact_stages"] = args.deadband_exact_stages
     return options

@@ -60,3 +60,21 @@ def test_module_entry_point_runs():
     out = subprocess.run([*QUADMPC, "--help"], capture_output=True, text=True,
                          cwd=Path(__file__).resolve().parents[2])
     assert out.returncode == 0 and "walk" in out.stdout
+
+
+def test_the_deadband_flags_reach_the_emulator_settings():
+    import argparse
+
+    from experiments.cli.options import add_solver_arguments, solver_settings_from_args
+
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--formulation", default="chip_native")
+    add_solver_arguments(parser)
+    args = parser.parse_args(["--weight-deadband", "2", "--cost-deadband", "16",
+                              "--deadband-exact-stages", "4"])
+    host = solver_settings_from_args("neuro", args).host
+    assert (host.weight_deadband_lsb, host.cost_deadband_lsb, host.deadband_exact_stages) == (
+        2, 16, 4)
+    assert solver_settings_from_args("neuro", parser.parse_args([])).host.has_deadband is False
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--weight-deadband", "253"])
