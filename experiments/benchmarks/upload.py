@@ -34,6 +34,8 @@ DESIGNS: dict[str, dict[str, Any]] = {
     "deadband-Q16-A2": {"weight_deadband_lsb": 2, "cost_deadband_lsb": 16},
     "deadband-Q16-A2-exact-4": {"weight_deadband_lsb": 2, "cost_deadband_lsb": 16,
                                 "deadband_exact_stages": 4},
+    "deadband-Q16-A2-exact-8": {"weight_deadband_lsb": 2, "cost_deadband_lsb": 16,
+                                "deadband_exact_stages": 8},
 }
 
 
