@@ -105,6 +105,14 @@ class QP:
         bound = float(max(np.max(self.lb - z, initial=0.0), np.max(z - self.ub, initial=0.0)))
         return {"eq": eq, "ineq": max(ineq, 0.0), "bound": max(bound, 0.0)}
 
+    def relative_equality_residual(self, z: np.ndarray) -> np.ndarray | float:
+        """||A z - b||_2 / ||b||_2 for one point (n,) or each row of a stack (k, n): the
+        precision floor's measure (docs/convergence-lab.md), scale-free and 1 at z = 0."""
+        z = np.asarray(z, dtype=float)
+        residual = (self.A @ z.T).T - self.b
+        norm = np.linalg.norm(residual, axis=-1) / max(float(np.linalg.norm(self.b)), 1e-12)
+        return float(norm) if z.ndim == 1 else norm
+
     def primal_residual(self, z: np.ndarray) -> float:
         """Largest constraint violation (infinity norm over all rows and bounds)."""
         return max(self.violations(z).values())
@@ -144,6 +152,20 @@ class QP:
     def objective_constant(self) -> float:
         """c such that objective(z) + c is the application's cost (0 when not given)."""
         return float(self.metadata.get(OBJECTIVE_CONSTANT_KEY, 0.0)) if self.metadata else 0.0
+
+    def unconstrained_minimiser(self) -> np.ndarray | None:
+        """z_ref with P z_ref = -q, the objective's minimiser without constraints (on an MPC QP
+        the tracking reference in the QP's variables); None when P is singular."""
+        import scipy.sparse.linalg as spla
+
+        try:
+            z_ref = spla.splu(self.P.tocsc()).solve(-self.q)
+        except RuntimeError:  # exactly singular
+            return None
+        if not np.all(np.isfinite(z_ref)) or np.max(np.abs(self.P @ z_ref + self.q), initial=0.0) > (
+                1e-8 * (1.0 + np.max(np.abs(self.q), initial=0.0))):
+            return None
+        return z_ref
 
 
 def make_qp(

@@ -49,11 +49,17 @@ class PaperCriterion:
         return np.abs(np.asarray(objective, dtype=float) - osqp_objective) / max(
             abs(osqp_objective), 1e-300)
 
+    def within(self, gap: np.ndarray | float, relative_violation: np.ndarray | float
+               ) -> np.ndarray:
+        """Where |gap| <= gap_tolerance at the feasibility bound (elementwise), for a gap already
+        formed: the paper's `cost_gap`, or another measure such as `tracking_cost_gap`."""
+        return ((np.abs(np.asarray(gap, dtype=float)) <= self.gap_tolerance)
+                & (np.asarray(relative_violation, dtype=float) <= self.feasibility_tolerance))
+
     def met(self, objective: np.ndarray | float, relative_violation: np.ndarray | float,
             osqp_objective: float) -> np.ndarray:
         """Where the criterion holds (elementwise over iterates)."""
-        return ((self.cost_gap(objective, osqp_objective) <= self.gap_tolerance)
-                & (np.asarray(relative_violation, dtype=float) <= self.feasibility_tolerance))
+        return self.within(self.cost_gap(objective, osqp_objective), relative_violation)
 
     def meets(self, qp: object, z: np.ndarray, osqp_objective: float) -> bool:
         """Whether plan z of `qp` meets the criterion."""
@@ -64,8 +70,23 @@ class PaperCriterion:
     def first_iteration(self, objectives: np.ndarray, relative_violations: np.ndarray,
                         osqp_objective: float) -> int | None:
         """The first iteration count (1-based) of a trace that meets it, None if none does."""
-        hits = np.flatnonzero(self.met(objectives, relative_violations, osqp_objective))
-        return int(hits[0]) + 1 if hits.size else None
+        return first_true(self.met(objectives, relative_violations, osqp_objective))
+
+    def settled_iteration(self, objectives: np.ndarray, relative_violations: np.ndarray,
+                          osqp_objective: float) -> int | None:
+        """The first iteration count from which every later iterate meets it, None if the last
+        does not."""
+        ok = self.met(objectives, relative_violations, osqp_objective)
+        if not ok.size or not ok[-1]:
+            return None
+        misses = np.flatnonzero(~ok)
+        return int(misses[-1]) + 2 if misses.size else 1
+
+
+def first_true(flags: np.ndarray) -> int | None:
+    """The 1-based index of the first True of a trace's flags, None if none is."""
+    hits = np.flatnonzero(flags)
+    return int(hits[0]) + 1 if hits.size else None
 
 
 def tracking_cost_gap(objective: np.ndarray | float, optimal_objective: float,

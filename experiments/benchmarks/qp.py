@@ -19,6 +19,7 @@ from experiments.benchmarks.paper_criterion import (
     FEASIBILITY_TOLERANCE,
     GAP_TOLERANCE,
     PaperCriterion,
+    first_true,
 )
 from experiments.exceptions import BenchQpError
 
@@ -251,20 +252,12 @@ def cost_offset(qp: Any) -> float | None:
     ones it is the tracking cost at the linearisation point, so J + c is the tracking cost
     there too), else 1/2 z_ref' P z_ref with P z_ref = -q (on the hard-constrained QPs the two
     agree); None when neither is known (P singular)."""
-    import scipy.sparse.linalg as spla
-
     from qp.problem import OBJECTIVE_CONSTANT_KEY
 
     if qp.metadata and OBJECTIVE_CONSTANT_KEY in qp.metadata:
         return qp.objective_constant()
-    try:
-        z_ref = spla.splu(qp.P.tocsc()).solve(-qp.q)
-    except RuntimeError:  # exactly singular
-        return None
-    if not np.all(np.isfinite(z_ref)) or np.max(np.abs(qp.P @ z_ref + qp.q), initial=0.0) > (
-            1e-8 * (1.0 + np.max(np.abs(qp.q), initial=0.0))):
-        return None
-    return float(0.5 * z_ref @ (qp.P @ z_ref))
+    z_ref = qp.unconstrained_minimiser()
+    return None if z_ref is None else float(0.5 * z_ref @ (qp.P @ z_ref))
 
 
 def gap_denominator(j_star: float, offset: float | None) -> float:
@@ -292,32 +285,10 @@ def trace_metrics(qp: Any, X: np.ndarray, j_star: float,
                                np.max(np.abs(GX), axis=1, initial=0.0)])
     denominator = gap_denominator(j_star, offset)
     gap = (J - j_star) / denominator
-    eq_2 = np.linalg.norm(AX - qp.b, axis=1) / max(float(np.linalg.norm(qp.b)), 1e-12)
     return {"objective": J, "gap": gap, "normalised_cost": 1.0 + gap,
             "raw_objective_gap": (J - j_star) / max(abs(j_star), 1e-12),
             "relative_violation": np.maximum.reduce([eq, ineq, bound]) / (1.0 + scale),
-            "eq_violation_rel_2norm": eq_2}
-
-
-def iterations_to_tolerance(gap: np.ndarray, violation: np.ndarray,
-                            gap_tol: float = GAP_TOLERANCE,
-                            feas_tol: float = FEASIBILITY_TOLERANCE) -> int | None:
-    """First iteration count (1-based) whose iterate meets |gap| <= gap_tol and violation <=
-    feas_tol, None if none does."""
-    ok = (np.abs(np.asarray(gap)) <= gap_tol) & (np.asarray(violation) <= feas_tol)
-    hits = np.flatnonzero(ok)
-    return int(hits[0]) + 1 if hits.size else None
-
-
-def iterations_to_settle(gap: np.ndarray, violation: np.ndarray,
-                         gap_tol: float = GAP_TOLERANCE,
-                         feas_tol: float = FEASIBILITY_TOLERANCE) -> int | None:
-    """First iteration count from which every later iterate of the trace meets the criterion."""
-    ok = (np.abs(np.asarray(gap)) <= gap_tol) & (np.asarray(violation) <= feas_tol)
-    if not ok.size or not ok[-1]:
-        return None
-    misses = np.flatnonzero(~ok)
-    return int(misses[-1]) + 2 if misses.size else 1
+            "eq_violation_rel_2norm": qp.relative_equality_residual(X)}
 
 
 def _meets(qp: Any, x: np.ndarray, j_star: float, offset: float | None) -> bool:
@@ -446,10 +417,12 @@ def run_emulator(qp: Any, ref: tuple[float, float | None], precision: str, confi
     if np.all(np.isfinite(res.x)) and not np.array_equal(res.x, traced.x):
         raise BenchQpError(f"QP {qp.name!r}: two emulator solves differ (not deterministic)")
     m = trace_metrics(qp, X, *ref)
-    # the paper's criterion is the raw-objective gap at the feasibility bound (PaperCriterion)
-    k8 = iterations_to_tolerance(m["raw_objective_gap"], m["relative_violation"])
-    k8_settled = iterations_to_settle(m["raw_objective_gap"], m["relative_violation"])
-    k8_tracking = iterations_to_tolerance(m["gap"], m["relative_violation"])
+    # the paper's criterion is the raw-objective gap at the feasibility bound (PaperCriterion);
+    # the tracking-cost gap at the same bound beside it
+    criterion = PaperCriterion()
+    k8 = criterion.first_iteration(m["objective"], m["relative_violation"], ref[0])
+    k8_settled = criterion.settled_iteration(m["objective"], m["relative_violation"], ref[0])
+    k8_tracking = first_true(criterion.within(m["gap"], m["relative_violation"]))
     size = res.extras.get("network_size", {})
     neurons, synapses = int(size.get("neurons", 0)), int(size.get("synapses", 0))
     time_model = models.time_model

@@ -76,6 +76,7 @@ def score_plan(qp, z: np.ndarray, z_ref: np.ndarray, j_ref: float, layout: Stage
         **{FAMILY_METRICS.get(k, "violation/" + k.replace("/", "_")): v
            for k, v in families.items()},
         "violation/relative": float(qp.relative_primal_residual(z)),
+        "violation/eq_rel_2norm": qp.relative_equality_residual(z),
     }
 
 

@@ -59,3 +59,18 @@ def test_feasibility_bound_and_first_iteration():
     assert criterion.first_iteration(objectives[:3], violations[:3], J_STAR) is None
     with pytest.raises(ValueError):
         PaperCriterion(gap_tolerance=0.0)
+
+
+def test_settled_iteration_and_a_gap_formed_elsewhere():
+    criterion = PaperCriterion()
+    # met at 2, missed at 3 (cost), met from 4 on: first 2, settled 4
+    objectives = np.array([0.0, J_STAR * 0.95, J_STAR * 0.5, J_STAR * 0.97, J_STAR * 1.01])
+    violations = np.array([0.0, 0.001, 0.001, 0.001, 0.001])
+    assert criterion.first_iteration(objectives, violations, J_STAR) == 2
+    assert criterion.settled_iteration(objectives, violations, J_STAR) == 4
+    assert criterion.settled_iteration(objectives[:3], violations[:3], J_STAR) is None
+    assert criterion.settled_iteration(objectives[3:], violations[3:], J_STAR) == 1
+    # a gap measured on another scale (e.g. the tracking cost): |gap| <= 8 % at the bound
+    gaps = np.array([0.5, -0.079, 0.081, 0.0])
+    assert criterion.within(gaps, np.array([0.0, 0.0, 0.0, 0.011])).tolist() == [
+        False, True, False, False]

@@ -64,3 +64,19 @@ def test_residual_pairs_match_the_hand_worked_values():
     dual, relative_dual = dual_residuals(stationarity_terms(qp, x, y_eq, y_in), y_b)
     assert dual == pytest.approx(2.0)
     assert relative_dual == pytest.approx(2.0 / 3.0)
+
+
+def test_relative_equality_residual_by_hand_for_a_point_and_a_stack():
+    qp = _qp()  # b = (1, 2, 0), ||b|| = sqrt(5)
+    z = np.array([0.8, -0.25, 3.5])  # A z - b = (-0.45, 1.5, -2.7)
+    expected = np.sqrt(0.45**2 + 1.5**2 + 2.7**2) / np.sqrt(5.0)
+    assert qp.relative_equality_residual(z) == pytest.approx(expected)
+    assert qp.relative_equality_residual(np.zeros(3)) == pytest.approx(1.0)  # z = 0: ||b|| / ||b||
+    stack = qp.relative_equality_residual(np.array([z, np.zeros(3), [0.5, 0.5, 2.0]]))
+    assert stack == pytest.approx([expected, 1.0, 1.5 / np.sqrt(5.0)])
+
+
+def test_unconstrained_minimiser_by_hand_and_none_for_a_singular_p():
+    qp = make_qp(np.diag([2.0, 4.0]), np.array([-2.0, -8.0]))  # min (z1 - 1)^2 + 2 (z2 - 2)^2
+    np.testing.assert_allclose(qp.unconstrained_minimiser(), [1.0, 2.0])
+    assert make_qp(np.diag([1.0, 0.0]), np.array([1.0, 1.0])).unconstrained_minimiser() is None
