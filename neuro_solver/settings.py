@@ -18,6 +18,9 @@ from typing import Any, Literal, get_args
 
 from neuro_solver.exceptions import SettingsError
 
+# The host scale s's range (2**s multiplies the vectors; beyond it int64 states overflow).
+SCALE_EXPONENT_LIMITS = (-40, 40)
+
 # The settings' choices, one type each (`_check_choice` validates them by their arguments).
 Precision = Literal["fixed", "float"]
 InitialState = Literal["zero", "warm", "previous"]
@@ -327,7 +330,7 @@ class HostPreprocessing:
         _check_int("condensing_stages", self.condensing_stages, 0, 10**4)
         _check_int("ruiz_iterations", self.ruiz_iterations, 0, 100)
         _check_choice("weight_rounding", self.weight_rounding, WeightRounding)
-        _check_int("scale_exponent", self.scale_exponent, -40, 40)
+        _check_int("scale_exponent", self.scale_exponent, *SCALE_EXPONENT_LIMITS)
         _check_type("step_choice", self.step_choice, StepSizeChoice)
 
 

@@ -23,6 +23,7 @@ from experiments.runs.solver_settings import (
     osqp_settings,
     piqp_settings,
 )
+from neuro_solver.settings import SCALE_EXPONENT_LIMITS
 
 # LoopConfig fields -> the options that set them (errors about a field name its option).
 LOOP_FIELD_OPTIONS = {"duration_s": "--duration", "physics_dt_s": "--physics-dt",
@@ -205,6 +206,9 @@ def add_solver_arguments(parser: argparse.ArgumentParser) -> None:
                    help="neuro, chip_native: the host eliminates the states inside every block "
                         "of this many stages before the chip solves (0: none; default per "
                         "formulation, experiments/runs/solver_settings.py)")
+    g.add_argument("--scale-exponent", type=bounded_int(*SCALE_EXPONENT_LIMITS), default=None,
+                   help="neuro: host scale s, vectors multiplied by 2**s before the chip "
+                        "(host-side; default: the closed loop's 12)")
     c = parser.add_argument_group(
         "emulator chip options (each labelled in the results: published / chip-realisable / "
         "extension; README, Chip options)")
@@ -236,7 +240,8 @@ def solver_settings_from_args(solver: str, args: argparse.Namespace) -> Any:
     return neuro_settings(solver, precision=args.precision, iterations=args.iterations,
                           formulation=args.formulation, mu_floor_fraction=args.mu_floor_fraction,
                           chip_options=chip_options_from_args(args),
-                          condensing_stages=args.condensing_stages)
+                          condensing_stages=args.condensing_stages,
+                          scale_exponent=args.scale_exponent)
 
 
 def chip_options_from_args(args: argparse.Namespace) -> dict[str, Any]:

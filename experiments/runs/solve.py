@@ -28,8 +28,10 @@ from typing import Any
 
 import numpy as np
 
+from neuro_solver.settings import SCALE_EXPONENT_LIMITS
+
 SCALE_HEADROOM = 4.0  # the float twin's peak state stays this far below 2**23 - 1
-SCALE_LIMITS = (-40, 40)  # HostPreprocessing.scale_exponent's range
+SCALE_LIMITS = SCALE_EXPONENT_LIMITS  # HostPreprocessing.scale_exponent's range
 
 
 @dataclass(frozen=True)

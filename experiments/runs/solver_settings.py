@@ -83,10 +83,12 @@ NEURO_CONDENSING_STAGES = {"hard": 0, "chip_native": 2}
 def neuro_settings(solver: str, precision: str = "fixed", iterations: int | None = None,
                    formulation: str = "hard", mu_floor_fraction: float | None = None,
                    chip_options: dict[str, Any] | None = None,
-                   condensing_stages: int | None = None) -> Any:
+                   condensing_stages: int | None = None,
+                   scale_exponent: int | None = None) -> Any:
     """Closed-loop settings of the emulator ("neuro") or the textbook PIPG ("pipg"); None for any
     other solver (its own defaults). The emulator's defaults (budget, condensing) depend on the
-    formulation; `chip_options` sets further emulator options by name
+    formulation; the host scale s is `NeuroSettings.closed_loop`'s unless `scale_exponent` is
+    given; `chip_options` sets further emulator options by name
     (`NeuroSettings.with_options`: the precision and message options, the upload designs), each
     labelled in its results."""
     if solver == "neuro":
@@ -99,6 +101,7 @@ def neuro_settings(solver: str, precision: str = "fixed", iterations: int | None
                                        if mu_floor_fraction is None else mu_floor_fraction),
             condensing_stages=(NEURO_CONDENSING_STAGES[formulation] if condensing_stages is None
                                else condensing_stages),
+            **({} if scale_exponent is None else {"scale_exponent": scale_exponent}),
             **(chip_options or {}))
     if solver == "pipg":
         from neuro_solver.settings import TextbookPipgSettings
