@@ -118,3 +118,24 @@ def test_emulator_float_twin_with_condensing_reaches_the_same_optimum():
         assert result.extras["option_labels"].get("condensing_stages") == (
             "chip-realisable" if stages else None)
     assert qp.metadata[STAGE_N_STATE_KEY] == N_STATES
+
+
+@pytest.mark.parametrize("stages", [0, 2, 4])
+def test_a_start_at_the_exact_primal_and_dual_optimum_stays_there(stages: int):
+    """The warm start's duals reach the chip through the condensing's row map with the QP's own
+    sign and scale (those of OSQP, Clarabel and a KKT solve: P z + q + A'y = 0): PIPG started
+    at Clarabel's (z*, y*) is at its fixed point; the duals negated, it is not."""
+    qp = _equality_mpc(horizon=8)
+    ref = _clarabel(qp)
+    settings = NeuroSettings.closed_loop(precision="float", iterations=20, condensing_stages=stages,
+                                         correct_warm_start_quirk=True)
+
+    def from_start(y_eq: np.ndarray) -> float:
+        solver = NeuroSolver(settings)
+        solver.setup(qp)
+        solver.warm_start(ref.x, y_eq=y_eq)
+        x = solver.solve().x
+        return float(np.max(np.abs(x - ref.x)) / (1.0 + np.max(np.abs(ref.x))))
+
+    assert from_start(ref.y_eq) <= 1e-6
+    assert from_start(-ref.y_eq) >= 1e3 * max(from_start(ref.y_eq), 1e-9)
