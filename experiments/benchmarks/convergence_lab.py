@@ -205,13 +205,16 @@ def _grid(budgets: tuple[int, ...], stages: tuple[int, ...]) -> tuple[Candidate,
 
 CANDIDATE_SETS: dict[str, tuple[Candidate, ...]] = {
     # the closed-loop validation: budgets and condensing, and single levers at 55 iterations
+    # (every "c0" names its condensing: the chip-native default is no longer 0)
     "validation": _grid((25, 55, 100), (0, 5)) + (
-        Candidate("c0-75", (("iterations", 75),)),
+        Candidate("c0-75", (("iterations", 75), ("condensing_stages", 0))),
         Candidate("c2-55", (("iterations", 55), ("condensing_stages", 2))),
         Candidate("c10-55", (("iterations", 55), ("condensing_stages", 10))),
         Candidate("c5-40", (("iterations", 40), ("condensing_stages", 5))),
-        Candidate("c0-55-mu0.01", (("iterations", 55), ("mu_floor_fraction", 0.01))),
-        Candidate("c0-55-retune", (("iterations", 55), ("retune_on_update", True))),
+        Candidate("c0-55-mu0.01", (("iterations", 55), ("condensing_stages", 0),
+                                   ("mu_floor_fraction", 0.01))),
+        Candidate("c0-55-retune", (("iterations", 55), ("condensing_stages", 0),
+                                   ("retune_on_update", True))),
         Candidate("c5-55-float", (("iterations", 55), ("condensing_stages", 5),
                                   ("precision", "float")))),
     "condensing": _grid((55,), (0, 1, 2, 3, 4, 5, 6, 8, 10, 13)),

@@ -80,3 +80,15 @@ def test_candidates_parse_into_settings():
         Candidate.parse(":iterations=3")
     assert lab_score({"a": {"force_error_n": 2.0}, "b": {"force_error_n": 8.0}}) == (
         pytest.approx(4.0))
+
+
+def test_every_candidate_runs_the_condensing_and_budget_its_label_names():
+    import re
+
+    from experiments.benchmarks.convergence_lab import CANDIDATE_SETS
+
+    for candidate in {c for group in CANDIDATE_SETS.values() for c in group}:
+        stages, iterations = map(int, re.match(r"c(\d+)-(\d+)", candidate.label).groups())
+        settings = candidate.settings()
+        assert (settings.host.condensing_stages, settings.iterations) == (stages, iterations), (
+            candidate.label)
