@@ -13,6 +13,10 @@ sparse KKT solve: the chip-native QPs are equality-only; checked against Clarabe
     cost gap        (J(z_f) - J*) / (J* + c) at z_f = the formulation's `feasible_point` of the
                     plan (its forces rolled out through the QP's own rows): cannot undercut 0
     eq residual     ||A z - b|| / ||b||
+    velocity pull   ||mean_t (v*_1 - v_ref)|| / ||mean_t (v_1 - v_ref)||: how much harder than the
+                    optimum the plan pulls the predicted CoM velocity of stage 1 (of the plan's
+                    rollout, as for the cost gap) toward the tracking reference v_ref (the QP's
+                    unconstrained minimiser), on average over the window; > 1 more, < 1 less
     failed          solves the controller would not apply
 
 How a window is replayed (`REPLAYS`):
@@ -34,7 +38,10 @@ kept as the contrast the validation measures.
 
 The headline score is the geometric mean over sequences of the force error [N] (OSQP's own plans,
 scored the same way, are listed beside: on these QPs OSQP in the loop is within ~0.01 N of the
-optimum). `experiments.benchmarks.lab_validation` ranks it against closed-loop speed errors.
+optimum). `experiments.benchmarks.lab_validation` ranks it, and each other score, against
+closed-loop speed errors. No distance to the optimum ranks the configurations that walk (the
+closed loop tracks better than the exact plans do); the velocity pull ranks them better, but it
+was found on the configurations it ranks and is not the headline (docs/convergence-lab.md).
 """
 
 from __future__ import annotations
@@ -323,19 +330,31 @@ def load_sequence(spec: SequenceSpec, root: Path, seed: int = 0,
 # ---- replay and scores --------------------------------------------------------------------------
 @dataclass(frozen=True)
 class TickScores:
-    """Per-tick scores of one replayed window (arrays over the scored ticks)."""
+    """Per-tick scores of one replayed window (arrays over the scored ticks; the velocity
+    offsets (ticks, 3) [m/s])."""
 
     force_error_n: np.ndarray
     u0_error_n: np.ndarray
     x1_error: np.ndarray
     cost_gap: np.ndarray
     eq_residual: np.ndarray
+    velocity_offset_mps: np.ndarray
+    exact_velocity_offset_mps: np.ndarray
     failed: np.ndarray
     faithful: np.ndarray
     solve_time_s: np.ndarray
 
 
-def score_plan(sequence: LabSequence, i: int, z: np.ndarray) -> dict[str, float]:
+def velocity_offset(qp: Any, z: np.ndarray, z_ref: np.ndarray) -> np.ndarray:
+    """v_1 - v_ref [m/s] (3,): the CoM velocity of stage 1 of a dynamically consistent plan z
+    minus that of the QP's unconstrained minimiser z_ref (the tracking reference)."""
+    from mpc.stage_layout import StageLayout
+
+    v = StageLayout.of_qp(qp).x_indices()[1, ix.MOMENTUM_LIN]
+    return np.asarray(z, dtype=float)[v] - z_ref[v]
+
+
+def score_plan(sequence: LabSequence, i: int, z: np.ndarray) -> dict[str, Any]:
     """The scores of plan z on the window's i-th QP against its exact optimum."""
     from mpc.formulation import FormulatedQP
     from mpc.stage_layout import StageLayout
@@ -350,13 +369,17 @@ def score_plan(sequence: LabSequence, i: int, z: np.ndarray) -> dict[str, float]
         FormulatedQP(qp=qp, start=entry.warm_start, contact=entry.contact), z)
     j_star = qp.objective(z_star)
     denominator = max(j_star + qp.objective_constant(), 1e-12)
+    z_ref = qp.unconstrained_minimiser()
+    if z_ref is None:
+        raise ConfigError(f"lab QP {qp.name!r}: P is singular, no tracking reference")
     return {"force_error_n": float(np.mean(np.abs(z[first] - z_star[first]))),
             "u0_error_n": float(np.max(np.abs(z[forces[0]] - z_star[forces[0]]))),
             "x1_error": float(np.max(np.abs(z[layout.x_indices()[1]]
                                             - z_star[layout.x_indices()[1]]))),
             "cost_gap": float((qp.objective(feasible) - j_star) / denominator),
-            "eq_residual": float(np.linalg.norm(qp.A @ z - qp.b)
-                                 / max(np.linalg.norm(qp.b), 1e-12))}
+            "eq_residual": qp.relative_equality_residual(z),
+            "velocity_offset_mps": velocity_offset(qp, feasible, z_ref),
+            "exact_velocity_offset_mps": velocity_offset(qp, z_star, z_ref)}
 
 
 def replayed_plans(sequence: LabSequence, settings: Any, replay: str = "chained"):
@@ -420,13 +443,22 @@ def osqp_scores(sequence: LabSequence, warmup_ticks: int = WARMUP_TICKS) -> Tick
     return TickScores(**{k: np.array([r[k] for r in rows]) for k in TickScores.__annotations__})
 
 
+def velocity_pull(offsets_mps: np.ndarray, exact_offsets_mps: np.ndarray) -> float:
+    """||mean exact offset|| / ||mean offset|| over a window's ticks (module docstring)."""
+    return float(np.linalg.norm(np.mean(exact_offsets_mps, axis=0))
+                 / max(float(np.linalg.norm(np.mean(offsets_mps, axis=0))), 1e-12))
+
+
 def summarize_scores(scores: TickScores) -> dict[str, float]:
-    """Means (median for the cost gap, whose tail is the rollout's) over the scored ticks."""
+    """Means (median for the cost gap, whose tail is the rollout's) over the scored ticks, and
+    the window's velocity pull."""
     return {"force_error_n": float(np.mean(scores.force_error_n)),
             "u0_error_n": float(np.mean(scores.u0_error_n)),
             "x1_error": float(np.mean(scores.x1_error)),
             "cost_gap_p50": float(np.median(scores.cost_gap)),
             "eq_residual": float(np.mean(scores.eq_residual)),
+            "velocity_pull": velocity_pull(scores.velocity_offset_mps,
+                                           scores.exact_velocity_offset_mps),
             "failed": int(np.sum(scores.failed)), "ticks": int(scores.failed.size),
             "faithful_share": float(np.mean(scores.faithful)),
             "solve_time_ms_p50": float(1e3 * np.median(scores.solve_time_s))}
@@ -506,8 +538,8 @@ def run_lab(config: LabConfig, log: Any = print) -> dict[str, Any]:
 def lab_table(out: dict[str, Any]) -> str:
     """Markdown: one row per candidate, the headline score and the means over sequences."""
     lines = ["| candidate | score: force err, geo. mean [N] | force err, mean [N] | u0 err [N] | x1 err | "
-             "cost gap p50 | eq residual | failed | faithful |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "cost gap p50 | eq residual | velocity pull, geo. mean | failed | faithful |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for label, r in out["candidates"].items():
         seqs = r["sequences"].values()
 
@@ -516,6 +548,7 @@ def lab_table(out: dict[str, Any]) -> str:
         lines.append(f"| {label} | {r['score']:.2f} | {mean('force_error_n'):.1f} | "
                      f"{mean('u0_error_n'):.1f} | {mean('x1_error'):.4f} | "
                      f"{mean('cost_gap_p50'):.3f} | {mean('eq_residual'):.3f} | "
+                     f"{lab_score(r['sequences'], 'velocity_pull'):.4f} | "
                      f"{sum(s['failed'] for s in seqs)} | {mean('faithful_share'):.2f} |")
     osqp = list(out["osqp"].values())
 
@@ -524,5 +557,6 @@ def lab_table(out: dict[str, Any]) -> str:
     lines.append(f"| OSQP (captured) | {lab_score(out['osqp']):.3f} | "
                  f"{osqp_mean('force_error_n'):.1f} | {osqp_mean('u0_error_n'):.1f} | "
                  f"{osqp_mean('x1_error'):.4f} | {osqp_mean('cost_gap_p50'):.3f} | "
-                 f"{osqp_mean('eq_residual'):.3f} | 0 | - |")
+                 f"{osqp_mean('eq_residual'):.3f} | {lab_score(out['osqp'], 'velocity_pull'):.4f} | "
+                 f"0 | - |")
     return "\n".join(lines) + "\n"

@@ -20,7 +20,8 @@ import numpy as np
 
 from experiments.benchmarks.convergence_lab import LabConfig, SequenceSpec, lab_score
 
-SCORE_KEYS = ("force_error_n", "u0_error_n", "x1_error", "cost_gap_p50", "eq_residual")
+SCORE_KEYS = ("force_error_n", "u0_error_n", "x1_error", "cost_gap_p50", "eq_residual",
+              "velocity_pull")
 
 
 def closed_loop_walk(spec: SequenceSpec, solver: str, settings: Any, directory: Path,

@@ -15,6 +15,7 @@ from experiments.benchmarks.convergence_lab import (
     load_sequence,
     replayed_plans,
     score_plan,
+    velocity_pull,
 )
 from experiments.exceptions import ConfigError
 
@@ -64,6 +65,24 @@ def test_an_exact_plan_scores_zero(sequence):
     assert abs(scores["cost_gap"]) < 1e-8 and scores["eq_residual"] < 1e-10
     worse = score_plan(sequence, 4, sequence.exact_z[5] + 0.01)
     assert worse["force_error_n"] == pytest.approx(0.01) and worse["cost_gap"] > 0
+
+
+def test_velocity_offset_against_a_dense_solve_and_the_pull_by_hand(sequence):
+    from mpc import centroidal_indices as ix
+    from mpc.stage_layout import StageLayout
+
+    qp, z_star = sequence.entries[4].qp, sequence.exact_z[5]
+    z_ref = np.linalg.solve(qp.P.toarray(), -qp.q)  # the tracking reference, densely
+    v = StageLayout.of_qp(qp).x_indices()[1, ix.MOMENTUM_LIN]
+    scores = score_plan(sequence, 4, z_star)
+    # the exact plan is its own rollout: both offsets are its stage-1 velocity minus z_ref's
+    np.testing.assert_allclose(scores["exact_velocity_offset_mps"], z_star[v] - z_ref[v],
+                               atol=1e-9)
+    np.testing.assert_allclose(scores["velocity_offset_mps"], z_star[v] - z_ref[v], atol=1e-6)
+    exact = np.array([[2.0, 0.0, 0.0], [2.0, 2.0, 0.0], [2.0, -2.0, 0.0]])  # mean (2, 0, 0)
+    assert velocity_pull(exact, exact) == pytest.approx(1.0)
+    assert velocity_pull(exact / 2, exact) == pytest.approx(2.0)  # twice as close, on average
+    assert velocity_pull(np.array([[0.0, 3.0, 4.0]]), exact) == pytest.approx(2.0 / 5.0)
 
 
 def test_candidates_parse_into_settings():
