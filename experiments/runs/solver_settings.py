@@ -18,11 +18,11 @@ from typing import Any
 # (docs/chip-native-formulation.md).
 OSQP_RHO = {"hard": 0.003, "chip_native": 10.0}
 # OSQP's iteration cap per formulation: 25 on the hard QPs walks the default trot and the built-in
-# scenarios as 30 and 50 did, with the p99 solve at 25 iterations (docs/osqp-settings.md); 30
-# on the chip-native QPs at rho = 10: the solution stays as close to the exact one as with a cap
-# of 50 (p99 2.5e-5, 2.4e-5, 1.9e-3 at N = 25, 100, 175) and the p99 solve drops from 40
-# iterations to 30 (docs/chip-native-formulation.md).
-OSQP_MAX_ITER = {"hard": 25, "chip_native": 30}
+# scenarios as 30 and 50 did, with the p99 solve at 25 iterations (docs/osqp-settings.md); 20
+# on the chip-native QPs at rho = 10: 1e-3 ... 4e-3 (p50) from the exact solution at N = 25, 100,
+# 175, against 1e-5 ... 3e-4 at 30, and the 10 s trot's speed error the same to 0.1 % at all three
+# (docs/chip-native-formulation.md).
+OSQP_MAX_ITER = {"hard": 25, "chip_native": 20}
 
 
 def osqp_settings(eps: float | None = None, max_iter: int | None = None,
