@@ -10,15 +10,47 @@ foot-velocity rows hold there exactly.
 
 from __future__ import annotations
 
+import importlib
+import os
+import subprocess
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numpy as np
-import pytest
+# A clean clone compiles every compiled loop on its first import, about 50 s of a cold run on one
+# core. A second process compiles half of them while this one compiles the other half; numba's
+# on-disk cache (`compiled.loop`, cache=True) then hands this process the other half. Warm, both
+# only load their caches. QUADMPC_SERIAL_COMPILE=1 compiles in this process alone.
+_LOOPS_IN_SECOND_PROCESS = ("qp.riccati_loops", "mpc.foot_projection_loops", "mpc.footstep_loops",
+                            "sim.low_level_loops", "sim.terrain_loops")
+_LOOPS_HERE = ("neuro_solver.preconditioning_loops", "neuro_solver.engine_loops",
+               "mpc.chip_native_loops", "mpc.relaxed_barrier_loops", "mpc.linearization_loops",
+               "mpc.qp_pattern_loops", "qp.osqp.stacking_loops", "sim.closed_loop_loops")
 
-from mpc.centroidal_qp import CentroidalQpBuilder, CostWeights, StageLinearization, StagePatterns
-from mpc.stage_layout import StageLayout
-from qp.problem import QP
+
+def _compile_loops_on_two_processes() -> None:
+    if os.environ.get("QUADMPC_SERIAL_COMPILE"):
+        return
+    second = subprocess.Popen([sys.executable, "-c", "import " + ", ".join(_LOOPS_IN_SECOND_PROCESS)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    for name in _LOOPS_HERE:
+        importlib.import_module(name)
+    second.wait()  # a failure there shows as this process compiling the module itself
+
+
+_compile_loops_on_two_processes()
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from mpc.centroidal_qp import (  # noqa: E402
+    CentroidalQpBuilder,
+    CostWeights,
+    StageLinearization,
+    StagePatterns,
+)
+from mpc.stage_layout import StageLayout  # noqa: E402
+from qp.problem import QP  # noqa: E402
 
 
 @pytest.fixture()
