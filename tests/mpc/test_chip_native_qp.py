@@ -170,21 +170,28 @@ def test_projected_optimum_equals_the_unprojected_problem(ticks, centroidal_mode
     np.testing.assert_allclose(us, us_ref, rtol=0, atol=1e-5 * (1 + np.abs(us_ref).max()))
 
 
-def test_keeping_the_foot_rows_gives_the_same_optimum(ticks):
-    """The variant with joint velocities and foot-velocity equality rows kept is the same problem:
-    its optimum, mapped to full inputs, is the projected formulation's."""
+def _foot_rows_builder(controller):
+    """A builder of the variant with joint velocities and foot-velocity rows kept, with the
+    controller's builder's settings and its sampled patterns."""
     from mpc.chip_native_qp import ChipNativeQpBuilder
     from mpc.stage_layout import StageLayout
 
-    controller, plans = ticks
-    plan = _mixed_contact_tick(plans)
     b = controller.formulation.builder
-    rows = ChipNativeQpBuilder(layout=StageLayout.chip_native_with_foot_rows(HORIZON),
+    return ChipNativeQpBuilder(layout=StageLayout.chip_native_with_foot_rows(HORIZON),
                                patterns=controller._sample_patterns(), weights=b.weights,
                                stage_dt_s=b.stage_dt_s,
                                friction_coefficient=b.friction_coefficient,
                                max_normal_force_n=b.max_normal_force_n,
                                joint_velocity_weight=b.joint_velocity_weight, soft=b.soft)
+
+
+def test_keeping_the_foot_rows_gives_the_same_optimum(ticks):
+    """The variant with joint velocities and foot-velocity equality rows kept is the same problem:
+    its optimum, mapped to full inputs, is the projected formulation's."""
+    controller, plans = ticks
+    plan = _mixed_contact_tick(plans)
+    b = controller.formulation.builder
+    rows = _foot_rows_builder(controller)
     qp_rows = rows.build(plan.qp.b[:24] + plan.linearization.x_bar[0], plan.linearization,
                          plan.contact, plan.x_ref, plan.u_ref)
     assert qp_rows.n_eq == 24 * (HORIZON + 1) + 12 * HORIZON and qp_rows.n_ineq == 0
@@ -201,19 +208,11 @@ def test_condensed_qp_has_the_same_optimum_in_both_layouts(ticks, stages):
     """The emulator's host-side condensing (neuro_solver.condensing) of a chip-native QP, solved by
     Clarabel and mapped back, is Clarabel's optimum of the QP itself, with and without the
     foot-velocity rows (the pattern fixed on the run's first QP, as the solver does)."""
-    from mpc.chip_native_qp import ChipNativeQpBuilder
-    from mpc.stage_layout import StageLayout
     from neuro_solver.condensing import Condensing
 
     controller, plans = ticks
     plan = _mixed_contact_tick(plans)
-    b = controller.formulation.builder
-    rows = ChipNativeQpBuilder(layout=StageLayout.chip_native_with_foot_rows(HORIZON),
-                               patterns=controller._sample_patterns(), weights=b.weights,
-                               stage_dt_s=b.stage_dt_s,
-                               friction_coefficient=b.friction_coefficient,
-                               max_normal_force_n=b.max_normal_force_n,
-                               joint_velocity_weight=b.joint_velocity_weight, soft=b.soft)
+    rows = _foot_rows_builder(controller)
 
     def with_rows(p):
         return rows.build(p.qp.b[:24] + p.linearization.x_bar[0], p.linearization, p.contact,
