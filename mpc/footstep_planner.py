@@ -18,10 +18,9 @@ from mpc.swing import GRAVITY_MPS2, SwingConfig
 from mpc.terrain import (
     HeightQuery,
     TerrainPerception,
-    distinct_rows,
     ground_under_base,
-    path_clearance_m,
     place_footholds,
+    swings_onto_ground,
 )
 
 
@@ -75,35 +74,11 @@ class FootstepPlanner:
             stage_times_s, contact, time_s, gait.start_time_s, gait.period_s, gait.duty_factor,
             self._phase_offsets, footholds, self._liftoff_world_m, stride_world)
         # later swings land a stride (or more) further on: their height is the ground's there
-        self._onto_ground(p_td, (later > 0) & swinging)
-        self._onto_ground(p_lo, (later > 1) & swinging)
+        clearance = swings_onto_ground(swinging, later, p_lo, p_td, self.height_query,
+                                       swing.ground_height_m, self.terrain)
         vel_ref = swing_velocity_refs(
-            progress, swinging, p_lo, p_td, self._swing_clearance(p_lo, p_td, swinging),
+            progress, swinging, p_lo, p_td, clearance,
             foot_pos_lin_world_m, gait.swing_duration_s, swing.swing_height_m,
             swing.liftoff_speed_mps, swing.touchdown_speed_mps, swing.position_gain_per_s,
             swing.max_feedback_speed_mps)
         return footholds, vel_ref
-
-    def _onto_ground(self, points: np.ndarray, mask: np.ndarray) -> None:
-        """Set the height of the masked (..., 3) points to the foot-sphere centre on the ground
-        (one query per distinct point)."""
-        if not np.any(mask):
-            return
-        unique, inverse = distinct_rows(points[mask][:, :2])
-        h, normal = self.height_query.heights(unique)
-        z = h + self.swing.ground_height_m / np.maximum(normal[:, 2], 1e-3)
-        points[mask, 2] = z[inverse]
-
-    def _swing_clearance(self, p_lo: np.ndarray, p_td: np.ndarray, swinging: np.ndarray
-                         ) -> np.ndarray:
-        """(N, 4) foot-centre height each swing's apex must clear: the highest ground along its
-        path plus the foot radius (queried once per distinct swing)."""
-        clearance = np.full(swinging.shape, -np.inf)
-        if not np.any(swinging):
-            return clearance
-        ends = np.concatenate([p_lo[..., :2], p_td[..., :2]], axis=-1)[swinging]  # (S, 4)
-        unique, inverse = distinct_rows(ends)
-        top = path_clearance_m(unique[:, :2], unique[:, 2:], self.height_query,
-                               self.terrain.path_samples)
-        clearance[swinging] = top[inverse] + self.swing.ground_height_m
-        return clearance

@@ -13,6 +13,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from mpc import terrain_loops
 from mpc.exceptions import MpcError
 
 
@@ -86,22 +87,14 @@ def _reach_fit(foot_reach_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return offsets, design, pinv_t
 
 
-def _steppable(query: HeightQuery, centres_xy: np.ndarray, cfg: TerrainPerception) -> np.ndarray:
-    """(..., 2) candidate footholds -> (...,) True where the ground within reach is one plane."""
+def _steppable(query: HeightQuery, centres_xy: np.ndarray, cfg: TerrainPerception
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(..., 2) candidate footholds -> ((...,) True where the ground within reach is one plane,
+    the height (...,) and normal (..., 3) at each centre, the first of its samples)."""
     offsets, design, pinv_t = _reach_fit(cfg.foot_reach_m)
     pts = centres_xy[..., None, :] + offsets
-    h, _ = query.heights(pts)
-    return _residual_of_fit(design, pinv_t, h) <= cfg.max_plane_residual_m
-
-
-def distinct_rows(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(distinct rows (U, C) in order of first appearance, inverse (R,)) of rows (R, C), with
-    distinct[inverse] == rows: queries once per distinct point. A dict of the rows' values:
-    a few rows cost a fraction of `np.unique(axis=0)`'s sort."""
-    index: dict[tuple[float, ...], int] = {}
-    inverse = [index.setdefault(row, len(index)) for row in map(tuple, rows.tolist())]
-    distinct = np.array(list(index), dtype=float).reshape(len(index), rows.shape[1])
-    return distinct, np.array(inverse, dtype=np.intp)
+    h, n = query.heights(pts)
+    return _residual_of_fit(design, pinv_t, h) <= cfg.max_plane_residual_m, h[..., 0], n[..., 0, :]
 
 
 def _candidates(cfg: TerrainPerception) -> np.ndarray:
@@ -117,27 +110,47 @@ def place_footholds(footholds_xy_m: np.ndarray, query: HeightQuery, foot_radius_
     """(F, 2) heuristic footholds -> (F, 3) footholds on steppable ground, at the foot-sphere
     centre height h + r / n_z. A foothold with no steppable candidate keeps its (x, y)."""
     xy = np.array(footholds_xy_m, dtype=float)[:, :2]
-    ok = _steppable(query, xy, cfg)
+    ok, h, n = _steppable(query, xy, cfg)  # the centres' heights: no query of their own
     if not np.all(ok):
         cand = _candidates(cfg)
         for i in np.flatnonzero(~ok):
             pts = xy[i] + cand
-            good = np.flatnonzero(_steppable(query, pts, cfg))
-            if good.size:
-                xy[i] = pts[good[0]]
-    h, n = query.heights(xy)
+            good, h_cand, n_cand = _steppable(query, pts, cfg)
+            first = np.flatnonzero(good)
+            if first.size:
+                j = first[0]
+                xy[i], h[i], n[i] = pts[j], h_cand[j], n_cand[j]
     z = h + foot_radius_m / np.maximum(n[:, 2], 1e-3)
     return np.concatenate([xy, z[:, None]], axis=1)
 
 
-def path_clearance_m(start_xy_m: np.ndarray, end_xy_m: np.ndarray, query: HeightQuery,
-                     samples: int) -> np.ndarray:
-    """Highest ground along straight (x, y) paths, (..., 2) x2 -> (...,), endpoints included."""
+@functools.lru_cache(maxsize=8)
+def _path_fractions(samples: int) -> np.ndarray:
+    """The fractions along a swing's path its clearance is read at, the ends included: fixed
+    per setting, so computed once. Read only."""
     s = np.linspace(0.0, 1.0, samples + 2)
-    a, b = np.asarray(start_xy_m, dtype=float), np.asarray(end_xy_m, dtype=float)
-    pts = a[..., None, :] + (b - a)[..., None, :] * s[:, None]
-    h, _ = query.heights(pts)
-    return np.max(h, axis=-1)
+    s.flags.writeable = False
+    return s
+
+
+def swings_onto_ground(swinging: np.ndarray, later: np.ndarray, p_lo: np.ndarray,
+                       p_td: np.ndarray, query: HeightQuery, foot_radius_m: float,
+                       cfg: TerrainPerception) -> np.ndarray:
+    """The swings of the horizon's stages on the ground, in one query of each distinct swing's
+    points (`mpc.terrain_loops`): the clearance (N, 4) its apex must reach, the highest ground
+    along its straight (x, y) path, ends included, plus the foot radius (-inf off swing); and
+    the heights of the touchdowns (later > 0) and lift-offs (later > 1) of later swings in
+    p_td, p_lo (N, 4, 3), set in place to the foot-sphere centre on the ground, h + r / n_z.
+    swinging (N, 4), later (N, 4): the stages' swings and their cycles after the current one."""
+    path_s = _path_fractions(cfg.path_samples).copy()  # the loop takes writeable arrays
+    points, swing, first = terrain_loops.swing_query_points(swinging, later, p_lo, p_td, path_s)
+    if points.shape[0]:
+        h, normals = query.heights(points)
+    else:  # nothing swings: no query
+        h, normals = np.empty(0), np.empty((0, 3))
+    return terrain_loops.swing_ground(swing, first, np.asarray(h, dtype=float),
+                                      np.asarray(normals, dtype=float), later, p_lo, p_td,
+                                      path_s.shape[0], float(foot_radius_m))
 
 
 @functools.lru_cache(maxsize=8)

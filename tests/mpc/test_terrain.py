@@ -10,8 +10,8 @@ from mpc.terrain import (
     HeightQuery,
     TerrainPerception,
     ground_under_base,
-    path_clearance_m,
     place_footholds,
+    swings_onto_ground,
 )
 
 R = 0.03
@@ -80,11 +80,90 @@ def test_footholds_far_from_the_edge_do_not_move():
     np.testing.assert_allclose(fh, [[0.8, 0.1, R], [1.2, -0.1, 0.05 + R]])
 
 
-def test_path_clearance_is_the_highest_ground_between_the_ends():
-    step = Step()
-    clear = path_clearance_m(np.array([[0.8, 0.0], [0.2, 0.0]]), np.array([[1.1, 0.0], [0.5, 0.0]]),
-                             step, samples=8)
-    np.testing.assert_allclose(clear, [0.05, 0.0])
+def _swings(ends_xy, later):
+    """One foot's swings, one stage each: (swinging, later, p_lo, p_td) from (lift-off x, y,
+    touchdown x, y) rows and their cycles after the current swing; heights 9 (to be set)."""
+    n = len(ends_xy)
+    ends = np.asarray(ends_xy, dtype=float)
+    p_lo = np.concatenate([ends[:, None, :2], np.full((n, 1, 1), 9.0)], axis=2)
+    p_td = np.concatenate([ends[:, None, 2:], np.full((n, 1, 1), 9.0)], axis=2)
+    return (np.ones((n, 1), dtype=bool), np.asarray(later, dtype=float).reshape(n, 1), p_lo,
+            p_td)
+
+
+def test_path_clearance_is_the_highest_ground_between_the_ends_plus_the_foot_radius():
+    swinging, later, p_lo, p_td = _swings([[0.8, 0.0, 1.1, 0.0], [0.2, 0.0, 0.5, 0.0]], [0, 0])
+    clear = swings_onto_ground(swinging, later, p_lo, p_td, Step(), R, CFG)
+    np.testing.assert_allclose(clear[:, 0], [0.05 + R, R])
+    assert np.all(p_lo[..., 2] == 9.0) and np.all(p_td[..., 2] == 9.0)  # current swings: kept
+
+
+def test_later_swings_land_and_lift_off_on_the_ground():
+    plane = TiltedPlane()
+    swinging, later, p_lo, p_td = _swings([[0.1, 0.2, 0.4, 0.3], [0.4, 0.3, 0.7, 0.4]], [1, 2])
+    swinging = np.concatenate([swinging, np.zeros((2, 1), dtype=bool)], axis=1)  # a stance foot
+    later, p_lo, p_td = (np.concatenate([a, a], axis=1) for a in (later, p_lo, p_td))
+    clear = swings_onto_ground(swinging, later, p_lo, p_td, plane, R, CFG)
+    h_td, n_td = plane.heights(p_td[:, 0, :2])
+    h_lo, _ = plane.heights(p_lo[:, 0, :2])
+    np.testing.assert_allclose(p_td[:, 0, 2], h_td + R / n_td[:, 2])
+    np.testing.assert_allclose(p_lo[:, 0, 2], [9.0, h_lo[1] + R / n_td[1, 2]])  # later 1: kept
+    np.testing.assert_allclose(clear[:, 0], h_td + R)  # uphill: the touchdown is the highest
+    assert np.all(clear[:, 1] == -np.inf) and np.all(p_td[:, 1, 2] == 9.0)
+
+
+def _swings_onto_ground_reference(swinging, later, p_lo, p_td, query, r, cfg):
+    """swings_onto_ground written out in NumPy: every masked point and every swinging stage's
+    path queried, none shared."""
+    for points, mask in ((p_td, (later > 0) & swinging), (p_lo, (later > 1) & swinging)):
+        h, n = query.heights(points[mask][:, :2])
+        points[mask, 2] = h + r / np.maximum(n[:, 2], 1e-3)
+    s = np.linspace(0.0, 1.0, cfg.path_samples + 2)
+    a, b = p_lo[swinging][:, :2], p_td[swinging][:, :2]
+    h, _ = query.heights(a[:, None, :] + (b - a)[:, None, :] * s[:, None])
+    clearance = np.full(swinging.shape, -np.inf)
+    clearance[swinging] = np.max(h, axis=-1) + r
+    return clearance
+
+
+@pytest.mark.parametrize("stride_x", [0.35, 0.0])
+def test_swings_onto_ground_queried_once_per_swing_equal_every_stage_queried(stride_x):
+    from mpc.footstep_loops import swing_segments
+    from mpc.gait import trot
+
+    gait, rng = trot(), np.random.default_rng(13)
+    for time_s in (0.1, 1.0, 1.37):  # 0.1: the gait starts within the horizon
+        stage_times = time_s + 0.02 * np.arange(100)
+        footholds = np.concatenate([rng.uniform(0.5, 1.5, (4, 2)), np.zeros((4, 1))], axis=1)
+        _, swinging, later, p_lo, p_td = swing_segments(
+            stage_times, gait.in_contact(stage_times), time_s, gait.start_time_s, gait.period_s,
+            gait.duty_factor, np.asarray(gait.phase_offsets, dtype=float), footholds,
+            rng.uniform(0.5, 1.5, (4, 3)), np.array([stride_x, 0.05, 0.0]))
+        want_lo, want_td = p_lo.copy(), p_td.copy()
+        want = _swings_onto_ground_reference(swinging, later, want_lo, want_td, RoughQuery(), R,
+                                             CFG)
+        got = swings_onto_ground(swinging, later, p_lo, p_td, RoughQuery(), R, CFG)
+        assert np.array_equal(got, want) and np.array_equal(p_lo, want_lo)
+        assert np.array_equal(p_td, want_td)
+        assert swinging.any() and (later > 1).any()
+
+
+def test_no_swing_needs_no_query():
+    class NoQuery:
+        def heights(self, xy):
+            raise AssertionError("queried")
+
+    swinging, later, p_lo, p_td = _swings([[0.1, 0.2, 0.4, 0.3]], [1])
+    clear = swings_onto_ground(~swinging, later, p_lo, p_td, NoQuery(), R, CFG)
+    assert np.all(clear == -np.inf) and np.all(p_td[..., 2] == 9.0)
+
+
+def test_footholds_moved_off_an_edge_are_at_the_height_of_their_new_place():
+    xy = np.array([[0.99, 0.0], [1.5, 0.2]])
+    fh = place_footholds(xy, RoughQuery(), R, CFG)
+    assert not np.array_equal(fh[0, :2], xy[0])  # moved off the step
+    h, n = RoughQuery().heights(fh[:, :2])
+    assert np.array_equal(fh[:, 2], h + R / n[:, 2])
 
 
 def test_ground_under_the_base_gives_height_and_pitch_of_a_tilted_plane():
@@ -161,26 +240,13 @@ def test_the_steppability_test_with_its_fit_computed_once_equals_the_fit_per_cal
     verdicts = []
     for shape in [(4, 2), (4, 20, 2), (1, 2)]:
         centres = rng.uniform(0.0, 2.0, size=shape)
-        got = _steppable(RoughQuery(), centres, cfg)
+        got, h, n = _steppable(RoughQuery(), centres, cfg)
+        want_h, want_n = RoughQuery().heights(centres)
+        assert np.array_equal(h, want_h) and np.array_equal(n, want_n)
         want = _steppable_reference(RoughQuery(), centres, cfg)
         assert got.shape == shape[:-1] and np.array_equal(got, want)
         verdicts.append(got.ravel())
     assert np.concatenate(verdicts).any() and not np.concatenate(verdicts).all()
-
-
-def test_distinct_rows_agrees_with_numpy_unique_and_rebuilds_the_rows():
-    from mpc.terrain import distinct_rows
-
-    rng = np.random.default_rng(5)
-    for n_rows, n_distinct in [(1, 1), (50, 4), (60, 60), (30, 7)]:
-        pool = rng.normal(size=(n_distinct, 4))
-        rows = pool[rng.permutation(np.resize(np.arange(n_distinct), n_rows))]
-        distinct, inverse = distinct_rows(rows)
-        assert np.array_equal(distinct[inverse], rows)
-        assert np.array_equal(np.unique(distinct, axis=0), np.unique(rows, axis=0))
-        assert len(distinct) == len(np.unique(rows, axis=0))
-    distinct, inverse = distinct_rows(np.zeros((0, 4)))
-    assert distinct.shape == (0, 4) and inverse.shape == (0,)
 
 
 def _ground_under_base_reference(base_xy, yaw, off, query, cfg):
