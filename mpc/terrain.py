@@ -176,12 +176,12 @@ def ground_under_base(base_xy_m: np.ndarray, yaw_rad: np.ndarray, foot_offsets_b
     mean height at the nominal foot points (F, 2, heading frame), and the pitch that aligns the
     base's x axis with the ground, -atan(slope along the heading) (ZYX pitch is nose-down
     positive)."""
-    c, s = np.cos(yaw_rad)[:, None], np.sin(yaw_rad)[:, None]
+    yaw = np.asarray(yaw_rad, dtype=float)
     off = np.ascontiguousarray(foot_offsets_base_m, dtype=float)
     local, slope_x = _base_sampling(off.tobytes(), off.shape[0], float(cfg.reference_smoothing_m))
-    wx = base_xy_m[:, None, None, 0] + c[..., None] * local[..., 0] - s[..., None] * local[..., 1]
-    wy = base_xy_m[:, None, None, 1] + s[..., None] * local[..., 0] + c[..., None] * local[..., 1]
-    h, _ = query.heights(np.stack([wx, wy], axis=-1))
-    h_feet = h.mean(axis=-1)  # (K, F)
+    points = terrain_loops.base_sample_points(np.asarray(base_xy_m, dtype=float), np.cos(yaw),
+                                              np.sin(yaw), local.copy())  # loops: writeable
+    h, _ = query.heights(points)
+    h_feet, ground = terrain_loops.mean_heights(np.asarray(h, dtype=float))  # (K, F), (K,)
     # the least-squares plane's slope along x, as lstsq would fit it (to rounding)
-    return h_feet.mean(axis=1), -np.arctan(h_feet @ slope_x)
+    return ground, -np.arctan(h_feet @ slope_x)

@@ -101,3 +101,40 @@ def swing_ground(swing, first, heights_m, normals, later, p_lo, p_td, n_samples,
             if later[k, f] > 1:
                 p_lo[k, f, 2] = heights_m[q] + foot_radius_m / maximum(normals[q, 2], 1e-3)
     return clearance
+
+
+@loop("f8[:, :, :, ::1](f8[:, :], f8[:], f8[:], f8[:, :, :])")
+def base_sample_points(base_xy_m, cos_yaw, sin_yaw, local_m):
+    """(K, F, 3, 2) world (x, y) of the heading-frame points local_m (F, 3, 2) under each base
+    pose k at base_xy_m[k] (K, 2) turned by its yaw (cos, sin (K,)): x + c lx - s ly,
+    y + s lx + c ly."""
+    n_poses = base_xy_m.shape[0]
+    n_feet, n_along = local_m.shape[0], local_m.shape[1]
+    out = np.empty((n_poses, n_feet, n_along, 2))
+    for k in range(n_poses):
+        c, s = cos_yaw[k], sin_yaw[k]
+        for f in range(n_feet):
+            for j in range(n_along):
+                lx, ly = local_m[f, j, 0], local_m[f, j, 1]
+                out[k, f, j, 0] = base_xy_m[k, 0] + c * lx - s * ly
+                out[k, f, j, 1] = base_xy_m[k, 1] + s * lx + c * ly
+    return out
+
+
+@loop("Tuple((f8[:, ::1], f8[::1]))(f8[:, :, :])")
+def mean_heights(heights_m):
+    """(each foot's mean height (K, F), their mean (K,)) of heights (K, F, S), summed in order
+    and divided by the count, as NumPy's mean of so few values."""
+    n_poses, n_feet, n_samples = heights_m.shape
+    per_foot = np.empty((n_poses, n_feet))
+    overall = np.empty(n_poses)
+    for k in range(n_poses):
+        total = 0.0
+        for f in range(n_feet):
+            t = heights_m[k, f, 0]
+            for j in range(1, n_samples):
+                t += heights_m[k, f, j]
+            per_foot[k, f] = t / n_samples
+            total = per_foot[k, f] if f == 0 else total + per_foot[k, f]
+        overall[k] = total / n_feet
+    return per_foot, overall

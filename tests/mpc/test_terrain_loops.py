@@ -61,3 +61,24 @@ def test_heights_set_the_later_ends_and_the_clearance():
     np.testing.assert_allclose(clearance[:, 0], [0.3 + r, 0.4 + r, np.nan])  # NaN propagates
     np.testing.assert_allclose(p_td[:, 0, 2], [9.0, 0.5 + r / 0.8, 0.7 + r / 1e-3])
     np.testing.assert_allclose(p_lo[:, 0, 2], [9.0, 9.0, 0.8 + r / 0.8])
+
+
+def test_base_sample_points_turn_the_heading_frame_points_by_the_yaw():
+    from mpc.terrain_loops import base_sample_points
+
+    local = np.array([[[1.0, 0.0], [0.0, 2.0], [-1.0, 0.5]]])  # one foot, three points
+    yaw = np.array([0.0, np.pi / 2])
+    pts = base_sample_points(np.array([[0.0, 0.0], [1.0, -1.0]]), np.cos(yaw), np.sin(yaw),
+                             local)
+    np.testing.assert_array_equal(pts[0, 0], local[0])
+    np.testing.assert_allclose(pts[1, 0], [[1.0, 0.0], [-1.0, -1.0], [0.5, -2.0]], atol=1e-15)
+
+
+def test_mean_heights_are_numpys_means_bit_for_bit():
+    from mpc.terrain_loops import mean_heights
+
+    rng = np.random.default_rng(2)
+    h = rng.normal(size=(50, 4, 3)) * 10.0 ** rng.integers(-6, 6, size=(50, 4, 3))
+    per_foot, overall = mean_heights(h)
+    assert np.array_equal(per_foot, h.mean(axis=-1))
+    assert np.array_equal(overall, h.mean(axis=-1).mean(axis=1))
