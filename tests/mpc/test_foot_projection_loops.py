@@ -1,7 +1,7 @@
 """The foot-velocity projection's compiled solves against numpy.linalg: the solution is LAPACK's
-(the same values as a per-stage np.linalg.solve), the Frobenius condition number bounds the
-2-norm one from above by at most sqrt(m) twice, and the stages it cannot certify are decided by
-the exact condition number (solved, or damped by the SVD formula)."""
+per-stage np.linalg.solve to rounding, the Frobenius condition number bounds the 2-norm one from
+above by at most sqrt(m) twice, and the stages it cannot certify are decided by the exact
+condition number (solved, or damped by the SVD formula)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 
 from mpc import centroidal_indices as ix
 from mpc.foot_projection import DAMPING, MAX_CONDITION, project_joint_velocities
-from mpc.foot_projection_loops import frobenius_condition, projected_stages
+from mpc.foot_projection_loops import eliminate, projected_stages
 
 M, NX, NU = 12, ix.N_STATE, ix.N_INPUT
 QD = ix.JOINT_VEL.start
@@ -32,17 +32,25 @@ def _stages(rng: np.random.Generator, Ds: list[np.ndarray]):
     return foot_vel, foot_vel_x, foot_vel_u, rng.standard_normal((n, NU)), rng.standard_normal((n, M))
 
 
-def test_solution_is_numpys_per_stage_solve(rng):
-    Ds = [rng.standard_normal((M, M)) + 4.0 * np.eye(M) for _ in range(7)]
+def frobenius_condition(D: np.ndarray) -> float:
+    """kappa_F of D by the compiled elimination (of copies), its right-hand side empty."""
+    return eliminate(D.copy(), np.eye(len(D)))
+
+
+@pytest.mark.parametrize("shift", [4.0, 0.0])
+def test_solution_is_numpys_per_stage_solve(rng, shift):
+    """Diagonally dominant D, and plain Gaussian ones (pivoting needed)."""
+    Ds = [rng.standard_normal((M, M)) + shift * np.eye(M) for _ in range(7)]
     foot_vel, vx, vu, u_lin, v_ref = _stages(rng, Ds)
     qd_bar, E, kappa = projected_stages(foot_vel, vx, vu, u_lin, v_ref, QD, np.inf)
     for k, D in enumerate(Ds):
         sol = np.linalg.solve(D, np.concatenate([(v_ref[k] - foot_vel[k])[:, None], -vx[k]], 1))
-        np.testing.assert_array_equal(qd_bar[k], u_lin[k, QD:QD + M] + sol[:, 0])
-        np.testing.assert_array_equal(E[k], sol[:, 1:])
+        tol = 1e-13 * np.linalg.cond(D) * np.abs(sol).max()
+        np.testing.assert_allclose(qd_bar[k], u_lin[k, QD:QD + M] + sol[:, 0], rtol=0, atol=tol)
+        np.testing.assert_allclose(E[k], sol[:, 1:], rtol=0, atol=tol)
         np.testing.assert_allclose(D @ E[k], -vx[k], atol=1e-12 * np.abs(vx[k]).max())
         assert kappa[k] == pytest.approx(np.linalg.norm(D) * np.linalg.norm(np.linalg.inv(D)),
-                                         rel=1e-12)
+                                         rel=1e-10)
 
 
 @pytest.mark.parametrize("log_cond", [0.5, 3.0, 7.0, 10.0])
@@ -99,6 +107,8 @@ def test_projection_decides_uncertified_stages_by_the_exact_condition_number(rng
             U, s, Vt = np.linalg.svd(D)
             lam = DAMPING * s[0]
             sol = Vt.T @ ((s / (s * s + lam * lam))[:, None] * (U.T @ rhs))
-        np.testing.assert_allclose(proj.E[k], sol[:, 1:], rtol=1e-12, atol=1e-12 * np.abs(sol).max())
-        np.testing.assert_allclose(proj.qd_bar[k], u_lin[k, QD:QD + M] + sol[:, 0], rtol=1e-12,
-                                   atol=1e-12 * np.abs(sol).max())
+        # two backward-stable solves agree to about cond(D) * eps of the solution's size
+        tol = (1e-14 * np.linalg.cond(D) if k < 2 else 1e-12) * np.abs(sol).max()
+        np.testing.assert_allclose(proj.E[k], sol[:, 1:], rtol=0, atol=tol)
+        np.testing.assert_allclose(proj.qd_bar[k], u_lin[k, QD:QD + M] + sol[:, 0], rtol=0,
+                                   atol=tol)
