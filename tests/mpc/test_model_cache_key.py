@@ -19,3 +19,17 @@ def test_every_robot_has_its_own_cache_key():
     assert len(set(keys.values())) == len(names)
     again = centroidal_codegen.cache_key(model_fingerprint(load_robot("go2")), _SOURCE_FILES)
     assert again == keys["go2"]
+
+
+def test_another_cpu_gets_another_key(monkeypatch, tmp_path):
+    """-march=native builds for this CPU: a cache folder shared with another CPU model must not
+    hand its library over."""
+    robot_bytes = model_fingerprint(load_robot())
+    here = centroidal_codegen.cache_key(robot_bytes, _SOURCE_FILES)
+    other = tmp_path / "cpuinfo"
+    other.write_text("processor\t: 0\nmodel name\t: Some Other CPU\nflags\t\t: fpu sse2\n")
+    monkeypatch.setattr(centroidal_codegen, "CPUINFO_PATH", other)
+    assert centroidal_codegen.cpu_identity() == b"model name\t: Some Other CPU\nflags\t\t: fpu sse2"
+    assert centroidal_codegen.cache_key(robot_bytes, _SOURCE_FILES) != here
+    monkeypatch.setattr(centroidal_codegen, "CPUINFO_PATH", tmp_path / "missing")
+    assert centroidal_codegen.cache_key(robot_bytes, _SOURCE_FILES) not in (here,)
