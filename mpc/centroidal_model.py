@@ -17,7 +17,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from mpc import centroidal_codegen, centroidal_kinematics
+from mpc import centroidal_codegen, centroidal_kinematics, discretization
 from mpc.centroidal_indices import (
     BASE_POS,
     EULER_ZYX,
@@ -41,6 +41,7 @@ from mpc.centroidal_kinematics import (
     foot_velocities_base,
     rotation_zyx,
 )
+from mpc.discretization import DiscreteLinearization, second_order_step
 from robots.loader import Robot
 
 __all__ = [
@@ -60,6 +61,7 @@ _SOURCE_FILES = (
     Path(__file__),
     Path(centroidal_kinematics.__file__),
     Path(centroidal_codegen.__file__),
+    Path(discretization.__file__),
 )
 # Output order of the linearisation function; matrices are emitted transposed so that CasADi's
 # column-major buffer is numpy's row-major (C-order) matrix, with no copy or transpose.
@@ -73,6 +75,9 @@ _LIN_OUTPUTS = (
     ("foot_vel_x", (N_FEET, 3, N_STATE)),
     ("foot_vel_u", (N_FEET, 3, N_INPUT)),
     ("com_world_m", (3,)),
+    ("a_d", (N_STATE, N_STATE)),
+    ("b_d", (N_STATE, N_INPUT)),
+    ("c_d", (N_STATE,)),
 )
 _LIN_SHAPES = tuple(shape for _, shape in _LIN_OUTPUTS)
 
@@ -81,7 +86,8 @@ _LIN_SHAPES = tuple(shape for _, shape in _LIN_OUTPUTS)
 class CentroidalLinearization:
     """The flow f (24,) at one (x, u) and its Jacobians f_x, f_u (24, 24); the feet (LF, RF, LH,
     RH) in world, (4, 3), and their Jacobian w.r.t. x (4, 3, 24; they do not depend on u); the
-    feet's velocities (4, 3) and their Jacobians (4, 3, 24); the CoM (3,)."""
+    feet's velocities (4, 3) and their Jacobians (4, 3, 24); the CoM (3,); the discrete model
+    a_d, b_d (24, 24), c_d (24,) over the stage duration asked for (`mpc.discretization`)."""
 
     f: np.ndarray
     f_x: np.ndarray
@@ -92,27 +98,25 @@ class CentroidalLinearization:
     foot_vel_x: np.ndarray
     foot_vel_u: np.ndarray
     com_world_m: np.ndarray
+    a_d: np.ndarray
+    b_d: np.ndarray
+    c_d: np.ndarray
+
+    @property
+    def discrete(self) -> DiscreteLinearization:
+        return DiscreteLinearization(self.a_d, self.b_d, self.c_d)
 
 
 @dataclass(frozen=True)
-class CentroidalHorizonLinearization:
+class CentroidalHorizonLinearization(CentroidalLinearization):
     """`CentroidalLinearization` of N stages, stacked along a leading axis (f: (N, 24), ...)."""
-
-    f: np.ndarray
-    f_x: np.ndarray
-    f_u: np.ndarray
-    foot_pos_world_m: np.ndarray
-    foot_pos_x: np.ndarray
-    foot_vel_world_mps: np.ndarray
-    foot_vel_x: np.ndarray
-    foot_vel_u: np.ndarray
-    com_world_m: np.ndarray
 
 
 
 def build_linearization_function(robot: Robot) -> ca.Function:
-    """The uncompiled SX function (x, u) -> the `_LIN_OUTPUTS` (matrices transposed) and
-    sum(x) + sum(u): the flow, its Jacobians and the foot kinematics of `robot`.
+    """The uncompiled SX function (x, u, dt) -> the `_LIN_OUTPUTS` (matrices transposed) and
+    sum(x) + sum(u): the flow, its Jacobians, the foot kinematics of `robot` and the discrete
+    model over a stage of dt.
 
     Raises:
         CentroidalModelError: the robot does not have 12 joints and 4 feet, or its Pinocchio
@@ -126,6 +130,7 @@ def build_linearization_function(robot: Robot) -> ca.Function:
     model = robot.pin_model
     x = ca.SX.sym("x", N_STATE)
     u = ca.SX.sym("u", N_INPUT)
+    dt = ca.SX.sym("dt")
     q_x, qd_x = x[JOINTS], u[JOINT_VEL]
     # x and u hold joints in robot.joint_names order; Pinocchio's q / v may order them otherwise.
     q_pin = [None] * N_JOINTS
@@ -176,6 +181,7 @@ def build_linearization_function(robot: Robot) -> ca.Function:
     def dense_t(expr: ca.SX) -> ca.SX:
         return ca.densify(expr.T)
 
+    a_d, b_d, c_d = second_order_step(xdot, jac[rows_f, cols_x], jac[rows_f, cols_u], x, u, dt)
     lin_outputs = [
         ca.densify(xdot),
         dense_t(jac[rows_f, cols_x]),
@@ -186,10 +192,13 @@ def build_linearization_function(robot: Robot) -> ca.Function:
         dense_t(jac[rows_v, cols_x]),
         dense_t(jac[rows_v, cols_u]),
         ca.densify(com_world),
+        dense_t(a_d),
+        dense_t(b_d),
+        ca.densify(c_d),
         input_sum,
     ]
     names = [name for name, _ in _LIN_OUTPUTS] + [_CHECK_NAME]
-    return ca.Function(_LIN_NAME, [x, u], lin_outputs, ["x", "u"], names, _FN_OPTS)
+    return ca.Function(_LIN_NAME, [x, u, dt], lin_outputs, ["x", "u", "dt"], names, _FN_OPTS)
 
 
 def model_fingerprint(robot: Robot) -> bytes:
@@ -245,7 +254,7 @@ class _BufferedFunction:
     def _views(self, flat: np.ndarray) -> list[np.ndarray]:
         return [flat[a:b].reshape(shape) for a, b, shape in self._layout]
 
-    def fresh(self, x: np.ndarray, u: np.ndarray) -> list[np.ndarray]:
+    def fresh(self, *values: np.ndarray | float) -> list[np.ndarray]:
         """Evaluate into a fresh flat array and return views of it (safe to hand out): CasADi
         writes there directly, which spares copying the results (1.65 MB at N = 100); the
         buffer points at the internal arrays again before this returns."""
@@ -253,8 +262,8 @@ class _BufferedFunction:
         outputs = self._views(flat)
         for i, arr in enumerate(outputs):
             self._buffer.set_res(i, memoryview(arr))
-        self.inputs[0][...] = x
-        self.inputs[1][...] = u
+        for buffer, value in zip(self.inputs, values, strict=True):
+            buffer[...] = value
         try:
             self._eval()
         finally:
@@ -295,26 +304,32 @@ class CentroidalModel:
             )
             lin_fn = ca.external(_LIN_NAME, str(self.library_path))
         self._lin_fn = lin_fn
-        self._lin = _BufferedFunction(lin_fn, ((N_STATE,), (N_INPUT,)), (*_LIN_SHAPES, (1,)))
+        self._lin = _BufferedFunction(lin_fn, ((N_STATE,), (N_INPUT,), (1,)),
+                                      (*_LIN_SHAPES, (1,)))
         self._horizon: dict[int, _BufferedFunction] = {}
 
-    def evaluate(self, x: np.ndarray, u: np.ndarray) -> CentroidalLinearization:
-        """Flow, Jacobians and foot kinematics at (x, u); the arrays are fresh copies.
+    def evaluate(self, x: np.ndarray, u: np.ndarray, dt_s: float) -> CentroidalLinearization:
+        """Flow, Jacobians and foot kinematics at (x, u), and the discrete model over a stage of
+        dt_s; the arrays are fresh copies.
 
         Raises:
-            CentroidalModelError: wrong shapes, non-finite values, or |pitch| near 90 deg.
+            CentroidalModelError: wrong shapes, non-finite values, |pitch| near 90 deg, or dt_s
+                not a positive number.
         """
         x, u = _as_pair(x, u, (N_STATE,), (N_INPUT,))
-        outs = self._lin.fresh(x, u)
+        outs = self._lin.fresh(x, u, _stage_duration(dt_s))
         _check_values(outs[-1], x)
         return CentroidalLinearization(*outs[:-1])
 
-    def evaluate_horizon(self, xs: np.ndarray, us: np.ndarray) -> CentroidalHorizonLinearization:
-        """`evaluate` at N points xs, us (N, 24) in one compiled call (CasADi `map`, built on first
-        use per N, ~1 ms): the arrays stacked along a leading stage axis.
+    def evaluate_horizon(self, xs: np.ndarray, us: np.ndarray, dt_s: float
+                         ) -> CentroidalHorizonLinearization:
+        """`evaluate` at N points xs, us (N, 24), stages of dt_s, in one compiled call (CasADi
+        `map`, built on first use per N, ~0.6 ms at N = 100): the arrays stacked along a leading
+        stage axis.
 
         Raises:
-            CentroidalModelError: wrong shapes, non-finite values, or |pitch| near 90 deg.
+            CentroidalModelError: wrong shapes, non-finite values, |pitch| near 90 deg, or dt_s
+                not a positive number.
         """
         xs = np.asarray(xs, dtype=float)
         n = xs.shape[0] if xs.ndim == 2 and xs.shape[0] > 0 else -1
@@ -325,13 +340,19 @@ class CentroidalModel:
             # column-major) layout this is exactly a C-order (N, ...) numpy array.
             fn = _BufferedFunction(
                 self._lin_fn.map(n, "serial"),
-                ((n, N_STATE), (n, N_INPUT)),
+                ((n, N_STATE), (n, N_INPUT), (n,)),
                 (*((n, *shape) for shape in _LIN_SHAPES), (n,)),
             )
             self._horizon[n] = fn
-        outs = fn.fresh(xs, us)
+        outs = fn.fresh(xs, us, _stage_duration(dt_s))
         _check_values(outs[-1], xs)
         return CentroidalHorizonLinearization(*outs[:-1])
+
+
+def _stage_duration(dt_s: float) -> float:
+    if np.ndim(dt_s) != 0 or not (math.isfinite(dt_s) and dt_s > 0.0):
+        raise CentroidalModelError(f"dt_s must be a positive number; got {dt_s!r}")
+    return float(dt_s)
 
 
 def _as_pair(

@@ -25,7 +25,6 @@ import scipy.sparse as sp
 from mpc import centroidal_indices as ix
 from mpc.centroidal_qp import FORCE_UNIT_FRACTION, CostWeights, StagePatterns
 from mpc.chip_native_loops import cost_values, dynamics_values
-from mpc.discretization import discretize
 from mpc.exceptions import MpcError
 from mpc.foot_projection import project_joint_velocities
 from mpc.formulation import (
@@ -442,8 +441,8 @@ class ChipNativeFormulation:
         rows = {"foot_vel_x": np.empty((n, 12, ix.N_STATE)), "foot_vel_qd": np.empty((n, 12, 12)),
                 "foot_vel": np.empty((n, 12)), "foot_vel_ref": np.empty((n, 12))}
         for k in range(n):
-            lin = self.model.evaluate(xs[k], us[k])
-            d = discretize(lin, xs[k], us[k], self.stage_dt_s)
+            lin = self.model.evaluate(xs[k], us[k], self.stage_dt_s)
+            d = lin.discrete
             u_lin[k] = us[k]
             proj = project_joint_velocities(lin.foot_vel_world_mps[None], lin.foot_vel_x[None],
                                             lin.foot_vel_u[None], us[k][None], vel_ref[k][None])

@@ -14,7 +14,6 @@ import numpy as np
 from mpc import centroidal_indices as ix
 from mpc.centroidal_qp import StagePatterns
 from mpc.config import MpcConfig
-from mpc.discretization import discretize
 from mpc.footstep_planner import FootstepPlanner
 from mpc.formulation import (
     MAX_TILT_LIN_RAD,
@@ -140,13 +139,13 @@ class MpcController:
 
     def _nominal_foot_offsets(self, qpos_nominal: np.ndarray) -> np.ndarray:
         x = self._nominal_state(qpos_nominal)
-        lin = self.model.evaluate(x, np.zeros(ix.N_INPUT))
+        lin = self.model.evaluate(x, np.zeros(ix.N_INPUT), self.config.stage_dt_s)
         return lin.foot_pos_world_m[:, :2] - x[ix.BASE_POS][:2]
 
     def _joint_velocity_weight(self) -> np.ndarray:
         """OCS2 weighs foot velocities; map through the nominal leg Jacobians: R_qd = J' W J."""
         x = self._nominal_state(self.robot.keyframe_qpos(self.config.nominal_keyframe))
-        lin = self.model.evaluate(x, np.zeros(ix.N_INPUT))
+        lin = self.model.evaluate(x, np.zeros(ix.N_INPUT), self.config.stage_dt_s)
         w = self.config.weights.foot_velocity
         r = np.zeros((ix.N_JOINTS, ix.N_JOINTS))
         for foot in range(ix.N_FEET):
@@ -164,9 +163,8 @@ class MpcController:
         for _ in range(PATTERN_SAMPLES):
             x = x0 + rng.normal(scale=0.3, size=ix.N_STATE)
             u = rng.normal(scale=50.0, size=ix.N_INPUT)
-            lin = self.model.evaluate(x, u)
-            disc = discretize(lin, x, u, self.config.stage_dt_s)
-            a, b = disc.a_d, disc.b_d
+            lin = self.model.evaluate(x, u, self.config.stage_dt_s)
+            a, b = lin.a_d, lin.b_d
             for mask, val in zip(masks, (a, b, lin.foot_vel_x.reshape(12, -1),
                                          lin.foot_vel_u.reshape(12, -1))):
                 mask |= val != 0.0
@@ -218,8 +216,8 @@ class MpcController:
         contact = cfg.gait.in_contact(stage_times)
         xs_lin, us_lin = self._linearization_point(time_s, x_measured, contact)
 
-        lins = self.model.evaluate_horizon(xs_lin[:-1], us_lin)
-        disc = discretize(lins, xs_lin[:-1], us_lin, cfg.stage_dt_s)
+        lins = self.model.evaluate_horizon(xs_lin[:-1], us_lin, cfg.stage_dt_s)
+        disc = lins.discrete
         t_lin = time.perf_counter()
 
         footholds, vel_ref = self.footsteps.plan(time_s, x_measured, foot_pos_world_m, command,

@@ -8,21 +8,18 @@ B_d = Phi B, c_d = Phi c. At the linearisation point that is the second-order Ta
 x + dt f + dt^2/2 f_x f (one-step error O(dt^3)); explicit Euler would cut the flow's integrator
 chains (force -> momentum -> base position), so that a force held for one stage moved the base
 only at the next. The comparison with Euler against RK4: docs/discretization.md.
+
+Written once, over CasADi expressions: the centroidal model's compiled function emits A_d, B_d,
+c_d beside the flow (`mpc.centroidal_model`), its products over A's structural non-zeros only
+(NumPy's dense batched products took 0.5 ms a tick at N = 100; docs/throughput.md).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
-
-from mpc.centroidal_indices import N_INPUT, N_STATE
-from mpc.centroidal_kinematics import CentroidalModelError
-from mpc.centroidal_model import (
-    CentroidalHorizonLinearization,
-    CentroidalLinearization,
-)
 
 
 @dataclass(frozen=True)
@@ -35,57 +32,11 @@ class DiscreteLinearization:
     c_d: np.ndarray
 
 
-def discretize(
-    lin: CentroidalLinearization | CentroidalHorizonLinearization,
-    x_bar: np.ndarray,
-    u_bar: np.ndarray,
-    dt_s: float,
-) -> DiscreteLinearization:
-    """Discretise the linearisation `lin` taken at (x_bar, u_bar) over stages of dt_s: one stage
-    (x_bar (24,), `CentroidalModel.evaluate`) or a horizon (x_bar (N, 24), `evaluate_horizon`).
-
-    Raises:
-        CentroidalModelError: shapes disagree, or dt_s is not positive and finite.
-    """
-    x_bar = np.asarray(x_bar, dtype=float)
-    u_bar = np.asarray(u_bar, dtype=float)
-    lead = x_bar.shape[:-1]
-    if (
-        x_bar.shape != (*lead, N_STATE)
-        or u_bar.shape != (*lead, N_INPUT)
-        or lin.f.shape != (*lead, N_STATE)
-    ):
-        raise CentroidalModelError(
-            f"x_bar {x_bar.shape}, u_bar {u_bar.shape} and lin.f {lin.f.shape} do not describe "
-            "the same stages"
-        )
-    if np.ndim(dt_s) != 0 or not (math.isfinite(dt_s) and dt_s > 0.0):
-        raise CentroidalModelError(f"dt_s must be a positive number; got {dt_s!r}")
-    dt = float(dt_s)
-    a, b = lin.f_x, lin.f_u
-    c = lin.f - _matvec(a, x_bar) - _matvec(b, u_bar)
-    # Scalars stay Python floats and "+ I" is written into the diagonal in place: at 24 x 24
-    # numpy's per-call overhead, not the arithmetic, is the cost.
-    phi = (0.5 * dt * dt) * a  # Phi = dt I + dt^2/2 A = int_0^dt e^{As} ds + O(dt^3)
-    _add_identity(phi, dt)
-    a_d = a @ phi
-    _add_identity(a_d)
-    b_d = phi @ b
-    c_d = _matvec(phi, c)
-    return DiscreteLinearization(a_d=a_d, b_d=b_d, c_d=c_d)
-
-
-def _add_identity(mats: np.ndarray, scale: float | np.ndarray = 1.0) -> None:
-    """mats += scale * I in place, for one (n, n) matrix or a C-contiguous stack (N, n, n)."""
-    n = mats.shape[-1]
-    if mats.ndim == 2:
-        mats.flat[:: n + 1] += scale
-    else:
-        # Arithmetic results are C-contiguous, so this reshape is a view, not a copy.
-        mats.reshape(-1, n * n)[:, :: n + 1] += np.reshape(scale, (-1, 1))
-
-
-def _matvec(mat: np.ndarray, vec: np.ndarray) -> np.ndarray:
-    if vec.ndim == 1:
-        return mat @ vec
-    return (mat @ vec[..., None])[..., 0]
+def second_order_step(f: ca.SX, f_x: ca.SX, f_u: ca.SX, x_bar: ca.SX, u_bar: ca.SX,
+                      dt: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """(A_d, B_d, c_d) of the module docstring from the flow f (n,), its Jacobians f_x (n, n),
+    f_u (n, m) at the point (x_bar, u_bar) and the stage's duration dt (a scalar expression)."""
+    n = f_x.shape[0]
+    c = f - ca.mtimes(f_x, x_bar) - ca.mtimes(f_u, u_bar)
+    phi = dt * ca.SX.eye(n) + (0.5 * dt * dt) * f_x  # int_0^dt e^{As} ds + O(dt^3)
+    return ca.SX.eye(n) + ca.mtimes(f_x, phi), ca.mtimes(phi, f_u), ca.mtimes(phi, c)

@@ -117,7 +117,8 @@ class RecorderHook:
         from mpc.exceptions import MpcError
 
         try:
-            return loop.centroidal_model.evaluate_horizon(plan.xs[:-1], plan.us).com_world_m
+            return loop.centroidal_model.evaluate_horizon(plan.xs[:-1], plan.us,
+                                                         plan.stage_dt_s).com_world_m
         except MpcError:
             return None
 

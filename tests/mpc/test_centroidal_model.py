@@ -38,6 +38,7 @@ from tests.helpers.centroidal_state import qpos_from_state
 from tests.helpers.free_flyer import qacc_mj_to_a_pin
 
 N_CONFIGS = 24
+DT_S = 0.02  # the stage duration of the discrete outputs (checked in test_discretization.py)
 KIN_TOL = 1e-12  # relative to max(1, |reference|)
 FD_STEP = 1e-6
 FD_TOL = 1e-6  # relative to max(1, |Jacobian|)
@@ -117,7 +118,7 @@ def test_compiled_evaluate_matches_pinocchio(
     for _ in range(N_CONFIGS):
         x, u = random_point(centroidal_robot, rng)
         ref = reference(centroidal_robot, x, u)
-        lin = centroidal_model.evaluate(x, u)
+        lin = centroidal_model.evaluate(x, u, DT_S)
         for name in ("f", "foot_pos_world_m", "foot_vel_world_mps", "com_world_m"):
             assert _scale_err(getattr(lin, name), ref[name]) < KIN_TOL, name
 
@@ -138,7 +139,7 @@ def test_jacobians_match_finite_differences_of_pinocchio_reference(
     robot = centroidal_robot
     for _ in range(4):
         x, u = random_point(robot, rng)
-        lin = centroidal_model.evaluate(x, u)
+        lin = centroidal_model.evaluate(x, u, DT_S)
         for key, wrt, got in (
             ("f", "x", lin.f_x),
             ("f", "u", lin.f_u),
@@ -157,7 +158,7 @@ def test_foot_position_does_not_depend_on_momentum_or_input(
     centroidal_model: CentroidalModel, centroidal_robot: Robot, rng: np.random.Generator
 ) -> None:
     x, u = random_point(centroidal_robot, rng)
-    lin = centroidal_model.evaluate(x, u)
+    lin = centroidal_model.evaluate(x, u, DT_S)
     assert np.all(lin.foot_pos_x[:, :, MOMENTUM] == 0.0)
     np.testing.assert_allclose(lin.foot_pos_x[:, :, BASE_POS], np.tile(np.eye(3), (N_FEET, 1, 1)))
 
@@ -168,7 +169,7 @@ def test_momentum_rate_is_net_force_and_moment(
     mass = centroidal_model.mass_kg
     for _ in range(5):
         x, u = random_point(centroidal_robot, rng)
-        lin = centroidal_model.evaluate(x, u)
+        lin = centroidal_model.evaluate(x, u, DT_S)
         forces = u[FORCES].reshape(N_FEET, 3)
         np.testing.assert_allclose(
             lin.f[MOMENTUM_LIN] * mass, forces.sum(0) + mass * GRAVITY_WORLD_MPS2, atol=1e-10
@@ -178,7 +179,7 @@ def test_momentum_rate_is_net_force_and_moment(
         u_zero = u.copy()
         u_zero[FORCES] = 0.0
         np.testing.assert_allclose(
-            centroidal_model.evaluate(x, u_zero).f[MOMENTUM_LIN], GRAVITY_WORLD_MPS2
+            centroidal_model.evaluate(x, u_zero, DT_S).f[MOMENTUM_LIN], GRAVITY_WORLD_MPS2
         )
 
 
@@ -204,7 +205,7 @@ def test_base_and_foot_velocity_match_mujoco(
         x = state_from_mujoco(robot, qpos, qvel)
         u = np.zeros(N_INPUT)
         u[JOINT_VEL] = qvel[robot.mj_qvel_index]
-        lin = centroidal_model.evaluate(x, u)
+        lin = centroidal_model.evaluate(x, u, DT_S)
         np.testing.assert_allclose(lin.f[BASE_POS], qvel[0:3], atol=1e-10)
         # Euler rates mapped back to the world angular velocity equal MuJoCo's R omega_body.
         rot = _rotation_zyx(x[EULER_ZYX])
@@ -253,7 +254,7 @@ def test_momentum_rate_matches_mujoco_with_applied_foot_forces(
         u = np.zeros(N_INPUT)
         u[FORCES] = forces.ravel()
         u[JOINT_VEL] = qvel[robot.mj_qvel_index]
-        dh_model = centroidal_model.evaluate(x, u).f[MOMENTUM] * centroidal_model.mass_kg
+        dh_model = centroidal_model.evaluate(x, u, DT_S).f[MOMENTUM] * centroidal_model.mass_kg
         np.testing.assert_allclose(dh_model, dh_mujoco, atol=1e-8 * np.abs(dh_mujoco).max())
 
 
@@ -264,10 +265,10 @@ def test_horizon_equals_stagewise(
         points = [random_point(centroidal_robot, rng) for _ in range(n)]
         xs = np.array([p[0] for p in points])
         us = np.array([p[1] for p in points])
-        horizon = centroidal_model.evaluate_horizon(xs, us)
+        horizon = centroidal_model.evaluate_horizon(xs, us, DT_S)
         assert horizon.f.shape == (n, N_STATE)
         for k in range(n):
-            single = centroidal_model.evaluate(xs[k], us[k])
+            single = centroidal_model.evaluate(xs[k], us[k], DT_S)
             for name in CentroidalLinearization.__dataclass_fields__:
                 np.testing.assert_array_equal(getattr(horizon, name)[k], getattr(single, name), name)
 
@@ -277,13 +278,13 @@ def test_results_are_not_overwritten_by_later_calls(
 ) -> None:
     x1, u1 = random_point(centroidal_robot, rng)
     x2, u2 = random_point(centroidal_robot, rng)
-    first = centroidal_model.evaluate(x1, u1)
+    first = centroidal_model.evaluate(x1, u1, DT_S)
     kept = first.f_x.copy()
-    first_horizon = centroidal_model.evaluate_horizon(np.array([x1, x2]), np.array([u1, u2]))
+    first_horizon = centroidal_model.evaluate_horizon(np.array([x1, x2]), np.array([u1, u2]), DT_S)
     kept_horizon = first_horizon.foot_vel_u.copy()
-    centroidal_model.evaluate(x2, u2)
-    centroidal_model.evaluate_horizon(np.array([x2]), np.array([u2]))
-    centroidal_model.evaluate_horizon(np.array([x2, x1]), np.array([u2, u1]))
+    centroidal_model.evaluate(x2, u2, DT_S)
+    centroidal_model.evaluate_horizon(np.array([x2]), np.array([u2]), DT_S)
+    centroidal_model.evaluate_horizon(np.array([x2, x1]), np.array([u2, u1]), DT_S)
     np.testing.assert_array_equal(first.f_x, kept)
     np.testing.assert_array_equal(first_horizon.foot_vel_u, kept_horizon)
 
@@ -300,7 +301,7 @@ def test_uncompiled_fallback_matches_and_warns_without_gcc(
     assert slow.library_path is None
     for _ in range(3):
         x, u = random_point(centroidal_robot, rng)
-        a, b = centroidal_model.evaluate(x, u), slow.evaluate(x, u)
+        a, b = centroidal_model.evaluate(x, u, DT_S), slow.evaluate(x, u, DT_S)
         for name in CentroidalLinearization.__dataclass_fields__:
             np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-12, atol=1e-12)
 
@@ -324,14 +325,14 @@ def test_wrong_shapes_raise(
     centroidal_model: CentroidalModel, x_shape: tuple[int, ...], u_shape: tuple[int, ...]
 ) -> None:
     with pytest.raises(CentroidalModelError, match="shape"):
-        centroidal_model.evaluate(np.zeros(x_shape), np.zeros(u_shape))
+        centroidal_model.evaluate(np.zeros(x_shape), np.zeros(u_shape), DT_S)
 
 
 def test_horizon_wrong_shapes_raise(centroidal_model: CentroidalModel) -> None:
     with pytest.raises(CentroidalModelError, match="shape"):
-        centroidal_model.evaluate_horizon(np.zeros((3, 24)), np.zeros((2, 24)))
+        centroidal_model.evaluate_horizon(np.zeros((3, 24)), np.zeros((2, 24)), DT_S)
     with pytest.raises(CentroidalModelError, match="shape"):
-        centroidal_model.evaluate_horizon(np.zeros((0, 24)), np.zeros((0, 24)))
+        centroidal_model.evaluate_horizon(np.zeros((0, 24)), np.zeros((0, 24)), DT_S)
 
 
 @pytest.mark.parametrize("where", ["x", "u"])
@@ -342,9 +343,9 @@ def test_non_finite_inputs_raise(
     x, u = random_point(centroidal_robot, np.random.default_rng(0))
     (x if where == "x" else u)[5] = value
     with pytest.raises(CentroidalModelError, match="NaN or inf"):
-        centroidal_model.evaluate(x, u)
+        centroidal_model.evaluate(x, u, DT_S)
     with pytest.raises(CentroidalModelError, match="NaN or inf"):
-        centroidal_model.evaluate_horizon(x[None], u[None])
+        centroidal_model.evaluate_horizon(x[None], u[None], DT_S)
 
 
 def test_pitch_at_singularity_raises(
@@ -353,7 +354,7 @@ def test_pitch_at_singularity_raises(
     x, u = random_point(centroidal_robot, np.random.default_rng(1))
     x[PITCH] = 0.5 * np.pi
     with pytest.raises(CentroidalModelError, match="singularity"):
-        centroidal_model.evaluate(x, u)
+        centroidal_model.evaluate(x, u, DT_S)
 
 
 def test_unsupported_model_raises() -> None:

@@ -20,6 +20,7 @@ from qp.osqp.adapter import OsqpSettings
 from qp.registry import make_solver, solve_once
 
 HORIZON = 8
+DT_S = MpcConfig().stage_dt_s
 TIGHT = ClarabelSettings(1e-10, 1e-10, 1e-10)
 
 
@@ -73,7 +74,7 @@ def test_optimum_meets_the_projected_constraints_and_the_dynamics(ticks, centroi
     result = solve_once(plan.qp, "clarabel", settings=TIGHT)
     assert result.status.value == "solved"
     xs, us = controller.formulation.builder.plan(result.x, lin, plan.contact)
-    lins = centroidal_model.evaluate_horizon(lin.x_bar[:-1], lin.u_lin)
+    lins = centroidal_model.evaluate_horizon(lin.x_bar[:-1], lin.u_lin, DT_S)
     n = HORIZON
     v = (lins.foot_vel_world_mps.reshape(n, 12)
          + np.einsum("kij,kj->ki", lins.foot_vel_x.reshape(n, 12, 24), xs[:-1] - lin.x_bar[:-1])
@@ -94,7 +95,7 @@ def _unprojected_optimum(controller, plan, centroidal_model):
     nv = (nx + nu) * n + nx
     xi = lambda k: slice((nx + nu) * k, (nx + nu) * k + nx)  # noqa: E731
     ui = lambda k: slice((nx + nu) * k + nx, (nx + nu) * (k + 1))  # noqa: E731
-    lins = centroidal_model.evaluate_horizon(lin.x_bar[:-1], lin.u_lin)
+    lins = centroidal_model.evaluate_horizon(lin.x_bar[:-1], lin.u_lin, DT_S)
     dt, w = cfg.stage_dt_s, cfg.weights
     x_ref, u_ref = plan.x_ref, plan.u_ref
     P = np.zeros((nv, nv))

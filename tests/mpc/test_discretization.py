@@ -1,5 +1,6 @@
-"""Discrete-time linearisation: formulas, batching, and one-step error against RK4 and against
-explicit Euler (the alternative docs/discretization.md measures; written here as the reference)."""
+"""Discrete-time linearisation (the compiled model's a_d, b_d, c_d): formulas against a NumPy
+evaluation of them, batching, and one-step error against RK4 and against explicit Euler (the
+alternative docs/discretization.md measures; written here as the reference)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from mpc.centroidal_indices import (
 from mpc.centroidal_kinematics import CentroidalModelError
 from mpc.centroidal_model import CentroidalModel
 from mpc.centroidal_state import state_from_mujoco
-from mpc.discretization import DiscreteLinearization, discretize
+from mpc.discretization import DiscreteLinearization
 from robots.loader import Robot
 
 DT_S = 0.02
@@ -46,10 +47,10 @@ def integrate_rk4(
     h = dt_s / n_substeps
     x = np.asarray(x0, dtype=float).copy()
     for _ in range(n_substeps):
-        k1 = model.evaluate(x, u).f
-        k2 = model.evaluate(x + 0.5 * h * k1, u).f
-        k3 = model.evaluate(x + 0.5 * h * k2, u).f
-        k4 = model.evaluate(x + h * k3, u).f
+        k1 = model.evaluate(x, u, dt_s).f
+        k2 = model.evaluate(x + 0.5 * h * k1, u, dt_s).f
+        k3 = model.evaluate(x + 0.5 * h * k2, u, dt_s).f
+        k4 = model.evaluate(x + h * k3, u, dt_s).f
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     return x
 
@@ -81,16 +82,16 @@ def _one_step_errors(
 ) -> dict[str, np.ndarray]:
     """|x_next(scheme) - x_next(RK4)| per state entry, linearised at (x, u) itself."""
     reference = integrate_rk4(model, x, u, dt_s, n_substeps=40)
-    lin = model.evaluate(x, u)
+    lin = model.evaluate(x, u, dt_s)
     return {"euler": np.abs(step(euler(lin, x, u, dt_s), x, u) - reference),
-            "second_order": np.abs(step(discretize(lin, x, u, dt_s), x, u) - reference)}
+            "second_order": np.abs(step(lin.discrete, x, u) - reference)}
 
 
 def test_euler_reference_is_one_euler_step(
     centroidal_model: CentroidalModel, centroidal_robot: Robot, rng: np.random.Generator
 ) -> None:
     x, u = _walking_point(centroidal_robot, rng, STANCES["trot"])
-    lin = centroidal_model.evaluate(x, u)
+    lin = centroidal_model.evaluate(x, u, DT_S)
     np.testing.assert_allclose(step(euler(lin, x, u, DT_S), x, u), x + DT_S * lin.f, atol=1e-13)
 
 
@@ -98,8 +99,8 @@ def test_second_order_step_is_second_order_taylor_at_the_point(
     centroidal_model: CentroidalModel, centroidal_robot: Robot, rng: np.random.Generator
 ) -> None:
     x, u = _walking_point(centroidal_robot, rng, STANCES["stand"])
-    lin = centroidal_model.evaluate(x, u)
-    disc = discretize(lin, x, u, DT_S)
+    lin = centroidal_model.evaluate(x, u, DT_S)
+    disc = lin.discrete
     taylor = x + DT_S * lin.f + 0.5 * DT_S**2 * lin.f_x @ lin.f
     np.testing.assert_allclose(step(disc, x, u), taylor, atol=1e-13)
     # The affine model is exact in u for a linear flow: its u-derivative is B_d.
@@ -145,9 +146,9 @@ def test_horizon_batch_equals_stagewise(
 ) -> None:
     points = [_walking_point(centroidal_robot, rng, STANCES["trot"]) for _ in range(4)]
     xs, us = np.array([p[0] for p in points]), np.array([p[1] for p in points])
-    batch = discretize(centroidal_model.evaluate_horizon(xs, us), xs, us, DT_S)
+    batch = centroidal_model.evaluate_horizon(xs, us, DT_S).discrete
     for k in range(len(points)):
-        single = discretize(centroidal_model.evaluate(xs[k], us[k]), xs[k], us[k], DT_S)
+        single = centroidal_model.evaluate(xs[k], us[k], DT_S).discrete
         np.testing.assert_allclose(batch.a_d[k], single.a_d, rtol=1e-14, atol=1e-15)
         np.testing.assert_allclose(batch.b_d[k], single.b_d, rtol=1e-14, atol=1e-15)
         np.testing.assert_allclose(batch.c_d[k], single.c_d, rtol=1e-14, atol=1e-13)
@@ -160,13 +161,21 @@ def test_horizon_batch_equals_stagewise(
 def test_bad_dt_raises(centroidal_model: CentroidalModel, centroidal_robot: Robot, dt) -> None:
     x, u = _walking_point(centroidal_robot, np.random.default_rng(0), ())
     with pytest.raises(CentroidalModelError, match="dt_s"):
-        discretize(centroidal_model.evaluate(x, u), x, u, dt)
+        centroidal_model.evaluate(x, u, dt)
+    with pytest.raises(CentroidalModelError, match="dt_s"):
+        centroidal_model.evaluate_horizon(x[None], u[None], dt)
 
 
-def test_mismatched_stages_raise(
-    centroidal_model: CentroidalModel, centroidal_robot: Robot
+@pytest.mark.parametrize("dt", [0.02, 0.005])
+def test_the_formulas_against_numpy(
+    centroidal_model: CentroidalModel, centroidal_robot: Robot, rng: np.random.Generator, dt
 ) -> None:
-    x, u = _walking_point(centroidal_robot, np.random.default_rng(0), ())
-    lin = centroidal_model.evaluate(x, u)
-    with pytest.raises(CentroidalModelError, match="same stages"):
-        discretize(lin, np.tile(x, (2, 1)), np.tile(u, (2, 1)), DT_S)
+    """Phi = dt I + dt^2/2 A, A_d = I + A Phi, B_d = Phi B, c_d = Phi (f - A x - B u), evaluated
+    densely in NumPy from the model's own flow and Jacobians."""
+    x, u = _walking_point(centroidal_robot, rng, STANCES["trot"])
+    lin = centroidal_model.evaluate(x, u, dt)
+    phi = dt * np.eye(N_STATE) + 0.5 * dt * dt * lin.f_x
+    c = lin.f - lin.f_x @ x - lin.f_u @ u
+    np.testing.assert_allclose(lin.a_d, np.eye(N_STATE) + lin.f_x @ phi, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(lin.b_d, phi @ lin.f_u, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(lin.c_d, phi @ c, rtol=1e-13, atol=1e-13)
