@@ -90,6 +90,20 @@ class SequenceSpec:
     def folder(self) -> str:
         return self.name.replace("@", "_").replace("/", "_")
 
+    def walk_config(self, solver: str, settings: Any, output_dir: Path, seed: int = 0,
+                    duration_s: float | None = None, name: str | None = None) -> Any:
+        """The `WalkConfig` of this sequence's scenario (the whole of it unless `duration_s`) on
+        the chip-native QPs at its horizon and layout; no recording, no shadow reference."""
+        from experiments.suites.scenario import walk_config
+        from experiments.suites.suite import builtin_scenario
+
+        walk = walk_config(builtin_scenario(self.scenario), seed=seed, solver=solver,
+                           solver_settings=settings, formulation="chip_native",
+                           output_dir=output_dir, record=False, reference="none",
+                           duration_s=duration_s, name=name or f"lab-{self.folder}")
+        return replace(walk, mpc=replace(walk.mpc, horizon=self.horizon,
+                                         project_foot_velocities=not self.foot_velocity_rows))
+
 
 # Windows where each scenario is at its hardest: on the terrain feature (from x = 1 m), across
 # the push (4 s; the stand's at 3 s), across the turn of the start-stop-turn profile (6 s).
@@ -249,17 +263,10 @@ def capture_sequence(spec: SequenceSpec, directory: Path, seed: int = 0) -> None
     from experiments.capture.qp_capture import QpCaptureHook
     from experiments.runs.solver_settings import osqp_settings
     from experiments.runs.walk import run_walk
-    from experiments.suites.scenario import walk_config
-    from experiments.suites.suite import builtin_scenario
 
-    scenario = builtin_scenario(spec.scenario)
-    walk = walk_config(scenario, seed=seed, solver="osqp",
-                       solver_settings=osqp_settings(formulation="chip_native"),
-                       formulation="chip_native", output_dir=directory / "walk", record=False,
-                       reference="none", duration_s=spec.start_s + spec.duration_s,
-                       name=f"lab-capture-{spec.folder}")
-    walk = replace(walk, mpc=replace(walk.mpc, horizon=spec.horizon,
-                                     project_foot_velocities=not spec.foot_velocity_rows))
+    walk = spec.walk_config("osqp", osqp_settings(formulation="chip_native"), directory / "walk",
+                            seed, duration_s=spec.start_s + spec.duration_s,
+                            name=f"lab-capture-{spec.folder}")
     hook = QpCaptureHook(directory, metadata={"seed": seed, "sequence": spec.name,
                                               "solver": "osqp", "formulation": "chip_native"})
     run_walk(walk, extra_hooks=(hook,))
@@ -476,6 +483,9 @@ class LabConfig:
         candidates: the configurations to score.
         replay: "chained" or "per_qp" (module docstring).
         seed: the scenarios' seed.
+        segment_s: when given, also the closed-loop segment score of every candidate: each
+            window's loop handed over from OSQP's state for this long
+            (`experiments.benchmarks.lab_segments`; not an offline score).
     """
 
     captures_dir: Path = Path("runs/lab/captures")
@@ -485,8 +495,12 @@ class LabConfig:
     replay: str = "chained"
     seed: int = 0
     warmup_ticks: int = field(default=WARMUP_TICKS)
+    segment_s: float | None = None
 
     def __post_init__(self) -> None:
+        if self.segment_s is not None and not (math.isfinite(self.segment_s)
+                                               and self.segment_s > 0):
+            raise ConfigError(f"lab segment_s must be a finite number > 0 s, got {self.segment_s}")
         if self.replay not in REPLAYS:
             raise ConfigError(f"lab replay {self.replay!r} is not one of {REPLAYS}")
         if not self.sequences or not self.candidates:
@@ -527,8 +541,13 @@ def run_lab(config: LabConfig, log: Any = print) -> dict[str, Any]:
         log(f"{candidate.label:>16}  score {results[candidate.label]['score']:7.3f}  "
             f"({results[candidate.label]['wall_time_s']:.1f} s)")
     out = {"config": to_jsonable(config), "provenance": provenance(config.seed),
-           "first_stages": FIRST_STAGES, "osqp": osqp, "candidates": results,
-           "wall_time_s": time.perf_counter() - t_start}
+           "first_stages": FIRST_STAGES, "osqp": osqp, "candidates": results}
+    if config.segment_s is not None:
+        from experiments.benchmarks.lab_segments import run_segments
+
+        out["segments"] = run_segments(config.sequences, config.candidates, config.segment_s,
+                                       config.seed, log)
+    out["wall_time_s"] = time.perf_counter() - t_start
     Path(config.out_dir).mkdir(parents=True, exist_ok=True)
     write_json(Path(config.out_dir) / "lab.json", to_jsonable(out))
     write_text(Path(config.out_dir) / "lab.md", lab_table(out))
@@ -536,20 +555,33 @@ def run_lab(config: LabConfig, log: Any = print) -> dict[str, Any]:
 
 
 def lab_table(out: dict[str, Any]) -> str:
-    """Markdown: one row per candidate, the headline score and the means over sequences."""
+    """Markdown: one row per candidate, the headline score, the means over sequences and the
+    wall time; with segments, the closed-loop segment score and its wall time beside them, and
+    the segments' table (`lab_segments.segment_table`)."""
+    segments = out.get("segments")
+    seg_head = (f" closed-loop segment ({segments['segment_s']:g} s from OSQP's state), geo. "
+                "mean | segment wall [s] |" if segments else "")
     lines = ["| candidate | score: force err, geo. mean [N] | force err, mean [N] | u0 err [N] | x1 err | "
-             "cost gap p50 | eq residual | velocity pull, geo. mean | failed | faithful |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "cost gap p50 | eq residual | velocity pull, geo. mean | failed | faithful | "
+             "offline wall [s] |" + seg_head,
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|" + ("---:|---:|" if segments
+                                                                        else "")]
     for label, r in out["candidates"].items():
         seqs = r["sequences"].values()
 
         def mean(key: str, seqs=seqs) -> float:
             return float(np.mean([s[key] for s in seqs]))
+        seg = ""
+        if segments:
+            c = segments["candidates"][label]
+            seg = (" fell |" if math.isinf(c["score"]) else f" {c['score']:.3f} |") + \
+                f" {c['wall_time_s']:.1f} |"
         lines.append(f"| {label} | {r['score']:.2f} | {mean('force_error_n'):.1f} | "
                      f"{mean('u0_error_n'):.1f} | {mean('x1_error'):.4f} | "
                      f"{mean('cost_gap_p50'):.3f} | {mean('eq_residual'):.3f} | "
                      f"{lab_score(r['sequences'], 'velocity_pull'):.4f} | "
-                     f"{sum(s['failed'] for s in seqs)} | {mean('faithful_share'):.2f} |")
+                     f"{sum(s['failed'] for s in seqs)} | {mean('faithful_share'):.2f} | "
+                     f"{r['wall_time_s']:.1f} |" + seg)
     osqp = list(out["osqp"].values())
 
     def osqp_mean(key: str) -> float:
@@ -558,5 +590,10 @@ def lab_table(out: dict[str, Any]) -> str:
                  f"{osqp_mean('force_error_n'):.1f} | {osqp_mean('u0_error_n'):.1f} | "
                  f"{osqp_mean('x1_error'):.4f} | {osqp_mean('cost_gap_p50'):.3f} | "
                  f"{osqp_mean('eq_residual'):.3f} | {lab_score(out['osqp'], 'velocity_pull'):.4f} | "
-                 f"0 | - |")
-    return "\n".join(lines) + "\n"
+                 f"0 | - | - |" + (" 1 | - |" if segments else ""))
+    text = "\n".join(lines) + "\n"
+    if segments:
+        from experiments.benchmarks.lab_segments import segment_table
+
+        text += "\n" + segment_table(segments)
+    return text
