@@ -54,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from experiments.benchmarks.lab_metrics import geometric_mean
 from experiments.exceptions import ConfigError
 from mpc import centroidal_indices as ix
 
@@ -512,8 +513,7 @@ class LabConfig:
 
 def lab_score(per_sequence: dict[str, dict[str, float]], key: str = "force_error_n") -> float:
     """Geometric mean over sequences of one score (default: the force error [N])."""
-    values = np.maximum([s[key] for s in per_sequence.values()], 1e-12)
-    return float(math.exp(np.mean(np.log(values))))
+    return geometric_mean([s[key] for s in per_sequence.values()])
 
 
 def run_lab(config: LabConfig, log: Any = print) -> dict[str, Any]:

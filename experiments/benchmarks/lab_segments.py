@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from experiments.benchmarks.lab_metrics import geometric_mean, speed_error_ratio
 from experiments.exceptions import ConfigError, ExperimentError
 
 REFERENCE = "osqp"  # the solver of the prefix and of the reference segment
@@ -205,18 +206,6 @@ class WindowLoop:
             wall_time_s=time.perf_counter() - t0)
 
 
-def segment_ratio(run: SegmentOutcome, reference: SegmentOutcome) -> float:
-    """The segment's speed error over the reference's on the same segment (inf when it fell)."""
-    if run.fell:
-        return math.inf
-    return run.mean_speed_error_mps / max(reference.mean_speed_error_mps, 1e-9)
-
-
-def geometric_mean(values: list[float]) -> float:
-    """exp(mean(log v)); inf when any value is."""
-    return float(math.exp(np.mean(np.log(np.maximum(values, 1e-12)))))
-
-
 def run_segments(sequences: tuple[Any, ...], candidates: tuple[Any, ...], segment_s: float,
                  seed: int = 0, log: Any = print) -> dict[str, Any]:
     """Every candidate's segment on every window beside OSQP's; the score per candidate."""
@@ -235,7 +224,8 @@ def run_segments(sequences: tuple[Any, ...], candidates: tuple[Any, ...], segmen
     results: dict[str, Any] = {}
     for candidate in candidates:
         runs = per[candidate.label]
-        ratios = {name: segment_ratio(run, osqp[name]) for name, run in runs.items()}
+        ratios = {name: speed_error_ratio(asdict(run), asdict(osqp[name]))
+                  for name, run in runs.items()}
         results[candidate.label] = {
             "score": geometric_mean(list(ratios.values())), "ratios": ratios,
             "sequences": {name: asdict(run) for name, run in runs.items()},

@@ -15,9 +15,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from experiments.benchmarks.convergence_lab import LabConfig, SequenceSpec, lab_score
+from experiments.benchmarks.lab_metrics import geometric_mean, speed_error_ratio
 
 SCORE_KEYS = ("force_error_n", "u0_error_n", "x1_error", "cost_gap_p50", "eq_residual",
               "velocity_pull")
@@ -47,13 +46,6 @@ def closed_loop_walk(spec: SequenceSpec, solver: str, settings: Any, directory: 
 
     write_json(done, {"key": key, "result": result})
     return result
-
-
-def speed_error_ratio(run: dict[str, Any], osqp: dict[str, Any]) -> float:
-    """The run's mean speed error over OSQP's (inf when it fell)."""
-    if run["fell"]:
-        return math.inf
-    return run["mean_speed_error_mps"] / max(osqp["mean_speed_error_mps"], 1e-9)
 
 
 def spearman(x: list[float], y: list[float]) -> float:
@@ -146,7 +138,7 @@ def run_validation(config: LabConfig, lab_out: dict[str, Any], log: Any = print
         walks = {s.name: closed_loop_walk(s, "neuro", settings, root / candidate.label / s.folder,
                                           config.seed) for s in specs}
         ratios = {name: speed_error_ratio(w, osqp[name]) for name, w in walks.items()}
-        metric = float(math.exp(np.mean(np.log(list(ratios.values())))))
+        metric = geometric_mean(list(ratios.values()))
         rows[candidate.label] = {"walks": walks, "speed_error_ratio": ratios,
                                  "closed_loop": metric,
                                  "lab_score": lab_out["candidates"][candidate.label]["score"]}

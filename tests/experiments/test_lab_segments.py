@@ -5,17 +5,16 @@ solver of the same configuration loses nothing the solver carries; a fall ranks 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
 
 from experiments.benchmarks.convergence_lab import Candidate, SequenceSpec
+from experiments.benchmarks.lab_metrics import geometric_mean, speed_error_ratio
 from experiments.benchmarks.lab_segments import (
     SegmentOutcome,
     WindowLoop,
-    geometric_mean,
-    segment_ratio,
     segment_ticks,
 )
 from experiments.exceptions import ConfigError
@@ -72,9 +71,12 @@ def test_a_fall_ranks_last():
         return SegmentOutcome(fell, 1.0 if fell else None, error, 0, None, 11, (0.0, 0.0, 0.3),
                               0.1)
 
+    def ratio(a: SegmentOutcome, b: SegmentOutcome) -> float:
+        return speed_error_ratio(asdict(a), asdict(b))
+
     reference = run(0.02)
-    assert segment_ratio(run(0.01), reference) == pytest.approx(0.5)
-    fallen = segment_ratio(run(0.001, fell=True), reference)  # a low error before it fell
+    assert ratio(run(0.01), reference) == pytest.approx(0.5)
+    fallen = ratio(run(0.001, fell=True), reference)  # a low error before it fell
     assert math.isinf(fallen)
     assert geometric_mean([0.5, fallen]) > geometric_mean([50.0, 50.0])
 
