@@ -15,7 +15,8 @@ Every sum runs in the order the earlier NumPy build ran it: the 24 x 12 by 12 x 
 BLAS through np.dot (NumPy's matmul called the same dgemm per stage), E' R_qd is summed over its
 rows in order (NumPy's einsum there), the matrix-vector sums over a contiguous axis follow
 einsum's two-lane order (`einsum_matvec`). So the QP, and the closed loop, are the same bit for bit
-(tests/mpc/test_chip_native_loops.py checks the fill against a dense evaluation).
+(tests/mpc/test_chip_native_loops.py checks the fill against a dense evaluation); the objective
+constant (the tracking cost at dz = 0, a reported number) is summed stage by stage here.
 
 Pattern checks: a block with a non-zero outside its mask is reported as (block, largest such
 |value|) instead of raising here; blocks are numbered 1 (E), 2 (A + B_qd E), 3 (B_f S), 4 (the
@@ -133,14 +134,15 @@ def dynamics_values(A, B, c, E, x_bar, u_bar, x_measured, stance_cols, force_sta
     return data, b, 0, 0.0
 
 
-@loop("Tuple((f8[::1], f8[::1], i8, f8))"
+@loop("Tuple((f8[::1], f8[::1], i8, f8, f8))"
       "(f8[:, :, ::1], f8[:, ::1], f8[::1], f8, f8[::1], f8[:, :, :, ::1], f8[:, ::1],"
       " f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], i8, i8, i8[::1], i8[::1],"
       " i8[::1], i8[:, ::1], i8[::1], i8, i8, i8)")
 def cost_values(E, r_qd, q_state, r_f, q_terminal, barrier_hess, barrier_grad, x_bar, x_ref,
                 u_bar, u_ref, stance_cols, force_start, qd_start, px_inside, px_outside,
                 pf_inside, positions, terminal_positions, stage_size, n_variables, nnz):
-    """(data (nnz,), q (n_variables,), block, size): the cost's CSC values and linear term from
+    """(data (nnz,), q (n_variables,), block, size, constant): the cost's CSC values and linear
+    term, and the tracking cost at dz = 0 (without the barrier), from
     the projection E (N, nq, nx), the weights R_qd
     (nq, nq), Q (nx,), r_f and Q_N (nx,), the barrier's Hessian (N, feet, 3, 3) and gradient
     (N, nf), the point x_bar (N+1, nx), u_bar (N, nu) and the reference x_ref, u_ref (the forces
@@ -162,10 +164,16 @@ def cost_values(E, r_qd, q_state, r_f, q_terminal, barrier_hess, barrier_grad, x
     lanes = np.empty((2, nx))
     lin = np.empty(nx)  # E_k' R_qd qd_err
     pf_flat = pf.reshape(-1)
+    cost = 0.0  # twice the tracking cost at the linearisation point
     for k in range(n):
         Ek = E[k]
         for j in range(nq):
             qd_err[j] = u_bar[k, qd_start + j] - u_ref[k, qd_start + j]
+        for j in range(nq):
+            r_err = 0.0
+            for i in range(nq):
+                r_err += r_qd[j, i] * qd_err[i]
+            cost += qd_err[j] * r_err
         # each entry summed over j in order from 0, as NumPy's einsum did (j outermost, so the
         # inner loop runs along contiguous rows without reordering any entry's sum)
         for a in range(nx):
@@ -188,7 +196,9 @@ def cost_values(E, r_qd, q_state, r_f, q_terminal, barrier_hess, barrier_grad, x
         x0 = k * stage_size
         einsum_matvec(etr, qd_err, lanes, lin)
         for a in range(nx):
-            q[x0 + a] = q_state[a] * (x_bar[k, a] - x_ref[k, a]) + lin[a]
+            x_err = x_bar[k, a] - x_ref[k, a]
+            q[x0 + a] = q_state[a] * x_err + lin[a]
+            cost += q_state[a] * x_err * x_err
         for foot in range(nf // 3):
             for r in range(3):
                 for col in range(3):
@@ -199,6 +209,7 @@ def cost_values(E, r_qd, q_state, r_f, q_terminal, barrier_hess, barrier_grad, x
             s = stance_cols[k, f]
             f_err = u_bar[k, force_start + f] * s - u_ref[k, force_start + f] * s
             q[u0 + f] = r_f * f_err + barrier_grad[k, f]
+            cost += r_f * f_err * f_err
         pos = positions[k]
         for e in range(n_px):
             data[pos[e]] = px_flat[px_inside[e]]
@@ -207,7 +218,9 @@ def cost_values(E, r_qd, q_state, r_f, q_terminal, barrier_hess, barrier_grad, x
     xN = n * stage_size
     for a in range(nx):
         data[terminal_positions[a]] = q_terminal[a]
-        q[xN + a] = q_terminal[a] * (x_bar[n, a] - x_ref[n, a])
+        x_err = x_bar[n, a] - x_ref[n, a]
+        q[xN + a] = q_terminal[a] * x_err
+        cost += q_terminal[a] * x_err * x_err
     if size > 0.0:
-        return data, q, BLOCK_STATE_COST, size
-    return data, q, 0, 0.0
+        return data, q, BLOCK_STATE_COST, size, 0.5 * cost
+    return data, q, 0, 0.0, 0.5 * cost

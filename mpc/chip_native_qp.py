@@ -299,22 +299,17 @@ class ChipNativeQpBuilder:
                                         self.friction_coefficient,
                                         self.soft.cone_regularization_n2, self.soft.barrier,
                                         self.soft.weight * dt)
-        P_data, q, block, size = cost_values(
+        P_data, q, block, size, constant = cost_values(
             _c(E), r_qd, q_state, r_f, q_terminal, barrier.hess, barrier.grad.reshape(n, NF),
             x_bar, _c(x_ref), u_bar, _c(u_ref), stance_cols, ix.FORCES.start, ix.JOINT_VEL.start,
             self._px_inside, self._px_outside, self._pf_inside, self._P_stage, self._P_terminal,
             lay.stage_size, lay.n_variables, self._P_pattern.nnz)
         if block:
             raise outside_pattern_error(CHECKED_BLOCKS[block], size)
-        qd_err = u_bar[:, ix.JOINT_VEL] - u_ref[:, ix.JOINT_VEL]
         if self.keeps_foot_rows:
             P_data[self._P_r_qd] = self._r_qd_values
+            qd_err = u_bar[:, ix.JOINT_VEL] - u_ref[:, ix.JOINT_VEL]
             q[lay.u_indices()[:, NF:]] = qd_err @ r_qd
-        f_err = f_bar - u_ref[:, ix.FORCES] * stance_cols
-        x_err = x_bar - x_ref
-        constant = 0.5 * float(np.sum(q_state * x_err[:-1] ** 2) + np.sum(r_f * f_err**2)
-                               + np.einsum("ki,ij,kj->", qd_err, r_qd, qd_err)
-                               + np.sum(q_terminal * x_err[-1] ** 2))
         P = _csc_with(self._P_pattern, P_data)
         return QP(P=P, q=q, A=A, b=b, G=self._no_rows, h=self._no_rows_rhs,
                   lb=np.full(lay.n_variables, -np.inf), ub=np.full(lay.n_variables, np.inf),

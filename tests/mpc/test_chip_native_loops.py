@@ -155,7 +155,8 @@ def test_fill_is_numpys_build_bit_for_bit(walk):
     np.testing.assert_array_equal(qp.A.toarray(), A)
     np.testing.assert_array_equal(qp.q, q)
     np.testing.assert_array_equal(qp.b, b)
-    assert qp.metadata["objective_constant"] == constant
+    # the constant (a reported number, not a QP entry) is summed stage by stage in the fill
+    assert qp.metadata["objective_constant"] == pytest.approx(constant, rel=1e-14)
 
 
 @pytest.mark.parametrize("length", [1, 2, 3, 7, 8, 9, 12, 16, 24, 25, 31])
