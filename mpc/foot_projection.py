@@ -44,8 +44,8 @@ def project_joint_velocities(foot_vel: np.ndarray, foot_vel_x: np.ndarray,
     Jacobians (N, 4, 3, 24), the inputs u_lin (N, 24) they were taken at and the references
     v_ref (N, 4, 3). A stage whose Frobenius bound proves the condition number below
     MAX_CONDITION is solved in the compiled loop (`mpc.foot_projection_loops`); the others (none
-    on a walk so far) are decided by the exact condition number here, and solved by LAPACK or,
-    if it is not below, by damped least squares."""
+    on a walk so far) are decided by the exact condition number here, and solved by the same
+    compiled elimination or, if it is not below, by damped least squares."""
     n = foot_vel.shape[0]
     rows = ix.N_FEET * 3
     arrays = (_c(foot_vel.reshape(n, rows)), _c(foot_vel_x.reshape(n, rows, ix.N_STATE)),
