@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from neuro_solver import condensing_loops as loops
 from neuro_solver.exceptions import CondensingError
 from neuro_solver.preconditioning import CsrPattern
 from qp.problem import HORIZON_KEY, QP, STAGE_N_STATE_KEY
@@ -79,45 +80,39 @@ class StageStructure:
 
 
 @dataclass(frozen=True)
-class _Tiles:
-    """Dense tiles of one condensed matrix and the fixed CSC pattern gathered from them."""
+class _Pattern:
+    """One condensed matrix's fixed CSC pattern and the CSC position of each slot of the loop's
+    flat tile layout (-1: not in the pattern)."""
 
-    offsets: np.ndarray  # where each tile starts in the flat buffer
-    shapes: tuple[tuple[int, int], ...]
     indptr: np.ndarray
     indices: np.ndarray
-    gather: np.ndarray  # buffer position of every CSC entry
+    target: np.ndarray
     shape: tuple[int, int]
 
     @classmethod
-    def build(cls, tiles: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
-              shape: tuple[int, int]) -> _Tiles:
-        """From (row indices, column indices, values) of every tile, the pattern of the
-        entries whose value is non-zero (values from random data: the structural pattern)."""
-        offsets, shapes, rows, cols, pos = [], [], [], [], []
-        start = 0
-        for r, c, v in tiles:
-            offsets.append(start)
-            shapes.append(v.shape)
-            i, j = np.nonzero(v)
-            rows.append(r[i])
-            cols.append(c[j])
-            pos.append(start + i * v.shape[1] + j)
-            start += v.size
-        rows_a, cols_a, pos_a = (np.concatenate(a) for a in (rows, cols, pos))
-        order = np.lexsort((rows_a, cols_a))
-        rows_a, cols_a, pos_a = rows_a[order], cols_a[order], pos_a[order]
-        key = cols_a * shape[0] + rows_a
+    def of(cls, dense: np.ndarray, rows: np.ndarray, cols: np.ndarray,
+           shape: tuple[int, int]) -> _Pattern:
+        """From the slots' values (random data: the structural pattern) and their (row, column)
+        in the condensed matrix."""
+        slot = np.flatnonzero(dense)
+        r, c = rows[slot], cols[slot]
+        order = np.lexsort((r, c))
+        slot, r, c = slot[order], r[order], c[order]
+        key = c * shape[0] + r
         if key.size and np.any(np.diff(key) == 0):
             raise CondensingError("condensed tiles overlap (an internal error)")
         indptr = np.zeros(shape[1] + 1, dtype=np.int64)
-        np.add.at(indptr, cols_a + 1, 1)
-        return cls(np.array(offsets + [start], dtype=np.int64), tuple(shapes),
-                   np.cumsum(indptr), rows_a.astype(np.int64), pos_a.astype(np.int64), shape)
+        np.add.at(indptr, c + 1, 1)
+        target = np.full(dense.size, -1, dtype=np.int64)
+        target[slot] = np.arange(slot.size)
+        return cls(np.cumsum(indptr), r.astype(np.int64), target, shape)
 
-    def matrix(self, values: list[np.ndarray]) -> sp.csc_matrix:
-        buffer = np.concatenate([v.ravel() for v in values]) if values else np.zeros(0)
-        return sp.csc_matrix((buffer[self.gather], self.indices, self.indptr), shape=self.shape)
+    @property
+    def nnz(self) -> int:
+        return int(self.indices.size)
+
+    def matrix(self, data: np.ndarray) -> sp.csc_matrix:
+        return sp.csc_matrix((data, self.indices, self.indptr), shape=self.shape)
 
 
 class Condensing:
@@ -169,14 +164,19 @@ class Condensing:
         self._dependent = np.ones(n + 1, dtype=bool)
         self._dependent[kept_stages] = False
         self._classify_entries(qp)
+        self._layout()
         rng = np.random.default_rng(_PATTERN_SEED)
         a_rand = rng.uniform(0.5, 1.5, self._A_pattern.nnz) * rng.choice([-1.0, 1.0],
                                                                        self._A_pattern.nnz)
         a_rand[self._id_sel] = 1.0
         p_rand = rng.uniform(0.5, 1.5, self._P_pattern.nnz)
-        tiles = self._tiles(a_rand, p_rand, np.zeros(qp.n_variables), np.zeros(qp.n_eq))
-        self._Q_tiles = _Tiles.build(tiles.q_tiles, (self.n_free, self.n_free))
-        self._A_tiles = _Tiles.build(tiles.a_tiles, (self.kept_rows.size, self.n_free))
+        q_slots, a_slots = self._q_slots[0].size, self._a_slots[0].size
+        q_dense, a_dense, *_ = self._values(  # every slot its own target: the dense tiles
+            a_rand, p_rand, np.zeros(qp.n_variables), np.zeros(qp.n_eq),
+            np.arange(q_slots, dtype=np.int64), q_slots, np.arange(a_slots, dtype=np.int64),
+            a_slots)
+        self._P_out = _Pattern.of(q_dense, *self._q_slots, (self.n_free, self.n_free))
+        self._A_out = _Pattern.of(a_dense, *self._a_slots, (self.kept_rows.size, self.n_free))
         self._maps: _Maps | None = None
         self._qp: QP | None = None
         self.eq_blocks = tuple(
@@ -219,7 +219,7 @@ class Condensing:
                                   f"not hold the identity on its own state")
         self._id_sel = np.flatnonzero(identity)
         self._f_sel = np.flatnonzero(f_entry)
-        self._f_pos = ((block_r[f_entry] - 1) * nx + local_r[f_entry]) * S + local_c[f_entry]
+        self._f_local = np.stack([local_r[f_entry], local_c[f_entry]], axis=1)
         other_rows = np.arange(n_def, qp.n_eq)
         other = ~defining
         self._other_stage = np.full(other_rows.size, -1, dtype=np.int64)
@@ -233,84 +233,74 @@ class Condensing:
             raise CondensingError(f"QP {qp.name!r}: equality row "
                                   f"{n_def + int(np.argmax(self._other_stage < 0))} is empty")
         self._r_sel = np.flatnonzero(other)
-        self._r_pos = r_other * S + local_c[other]
+        self._r_col = local_c[other]
         self._n_other = other_rows.size
         p_stage_r, p_stage_c = s.stage_of(P.rows), s.stage_of(P.indices)
         if np.any(p_stage_r != p_stage_c):
             raise CondensingError(f"QP {qp.name!r}: P couples two stages")
-        self._p_pos = (p_stage_r * S * S + (P.rows - p_stage_r * S) * S
-                       + (P.indices - p_stage_c * S))
         kept_def = np.concatenate([np.arange(j * nx, (j + 1) * nx)
                                    for j in self.kept_state_stages])
         self.kept_rows = np.concatenate([kept_def, other_rows]).astype(np.int64)
         kept_index = np.full(qp.n_eq, -1, dtype=np.int64)
         kept_index[self.kept_rows] = np.arange(self.kept_rows.size)
-        self._stage_other_rows = [np.flatnonzero(self._other_stage == k) for k in range(n + 1)]
-        self._stage_other_index = [kept_index[n_def + r] for r in self._stage_other_rows]
         self._defining_index = {int(j): kept_index[j * nx:(j + 1) * nx]
                                 for j in self.kept_state_stages}
 
-    # ---- per update ---------------------------------------------------------------------------
-    def _tiles(self, a: np.ndarray, p: np.ndarray, q: np.ndarray, b: np.ndarray) -> _Maps:
-        """The stage maps v_k = M_k y_block + t_k and the condensed tiles from A's and P's data
-        (CSR order), q and b."""
+    def _layout(self) -> None:
+        """The loop's index arrays: the blocks, F's, P's and the other rows' entries per stage,
+        and each tile slot's (row, column) in the condensed matrices."""
         s = self.structure
         n, nx, S = s.horizon, s.n_states, s.stage_size
-        F = np.zeros(n * nx * S)
-        F[self._f_pos] = a[self._f_sel]
-        F = F.reshape(n, nx, S)
-        R = np.zeros(self._n_other * S)
-        R[self._r_pos] = a[self._r_sel]
-        R = R.reshape(self._n_other, S)
-        Pst = np.zeros((n + 1) * S * S)
-        Pst[self._p_pos] = p
-        Pst = Pst.reshape(n + 1, S, S)
         n_def = (n + 1) * nx
-        M: list[np.ndarray] = []
-        t: list[np.ndarray] = []
-        q_tiles, a_tiles = [], []
-        g = np.zeros(self.n_free)
-        b_kept = np.zeros(self.kept_rows.size)
-        for blk, (lo, hi) in enumerate(self.blocks):
-            cols = self.block_columns[blk]
-            width = cols.size
-            H = np.zeros((width, width))
-            for k in range(lo, min(hi, n + 1)):
-                size = s.size(k)
-                Mk = np.zeros((size, width))
-                tk = np.zeros(size)
-                if k == lo and lo >= 1:
-                    Mk[:nx, :nx] = np.eye(nx)
-                elif k == 0:
-                    tk[:nx] = b[:nx]
-                else:
-                    Fk = F[k - 1]
-                    Mk[:nx] = -Fk @ M[k - 1]
-                    tk[:nx] = b[k * nx:(k + 1) * nx] - Fk @ t[k - 1]
-                if k < n:
-                    off = self._input_offset[k]
-                    Mk[nx:, off:off + S - nx] = np.eye(S - nx)
-                M.append(Mk)
-                t.append(tk)
-                Pk = Pst[k, :size, :size]
-                PM = Pk @ Mk
-                H += Mk.T @ PM
-                g[cols] += Mk.T @ (Pk @ tk + q[k * S:k * S + size])
-                rows_k = self._stage_other_rows[k]
-                if rows_k.size:
-                    Rk = R[rows_k, :size]
-                    idx = self._stage_other_index[k]
-                    a_tiles.append((idx, cols, Rk @ Mk))
-                    b_kept[idx] = b[n_def + rows_k] - Rk @ tk
-            q_tiles.append((cols, cols, 0.5 * (H + H.T)))
-            if lo >= 1:  # the kept state's defining rows reach the previous block
-                Fk = F[lo - 1]
-                idx = self._defining_index[lo]
-                prev_cols = self.block_columns[blk - 1]
-                a_tiles.append((idx, prev_cols, Fk @ M[lo - 1]))
-                a_tiles.append((idx, cols[:nx], np.eye(nx)))
-                b_kept[idx] = b[lo * nx:(lo + 1) * nx] - Fk @ t[lo - 1]
-        return _Maps(M=M, t=t, F=F, R=R, q_tiles=q_tiles, a_tiles=a_tiles, g=g, b=b_kept)
+        A, P = self._A_pattern, self._P_pattern
+        starts = np.array([c[0] if c.size else 0 for c in self.block_columns], dtype=np.int64)
+        widths = np.array([c.size for c in self.block_columns], dtype=np.int64)
+        self._blocks = np.array([(lo, hi, st, w) for (lo, hi), st, w
+                                 in zip(self.blocks, starts, widths)], dtype=np.int64)
+        stages = np.arange(n + 2)
+        self._f_ptr = np.searchsorted(A.rows[self._f_sel] // nx, stages).astype(np.int64)
+        self._f_entries = np.concatenate([self._f_local, self._f_sel[:, None]], axis=1)
+        p_stage = s.stage_of(P.rows)
+        self._p_ptr = np.searchsorted(p_stage, stages).astype(np.int64)
+        self._p_entries = np.stack([P.rows - p_stage * S, P.indices - p_stage * S,
+                                    np.arange(P.nnz)], axis=1)
+        r_row = A.rows[self._r_sel] - n_def
+        entry_ptr = np.searchsorted(r_row, np.arange(self._n_other + 1))
+        order = np.argsort(self._other_stage, kind="stable")
+        n_kept_def = self.kept_rows.size - self._n_other
+        self._o_ptr = np.searchsorted(self._other_stage[order], stages).astype(np.int64)
+        self._o_rows = np.stack([n_kept_def + order, n_def + order, entry_ptr[order],
+                                 entry_ptr[order + 1]], axis=1).astype(np.int64)
+        self._oe_entries = np.stack([self._r_col, self._r_sel], axis=1).astype(np.int64)
+        self._def_kept = np.full(n + 1, -1, dtype=np.int64)
+        for j, index in self._defining_index.items():
+            self._def_kept[j] = index[0]
+        W = int(widths.max())
+        q_block, q_i, q_j = np.unravel_index(np.arange(len(self.blocks) * W * W),
+                                             (len(self.blocks), W, W))
+        self._q_slots = (starts[q_block] + q_i, starts[q_block] + q_j)
+        row_block = np.empty(self.kept_rows.size, dtype=np.int64)
+        for j, index in self._defining_index.items():
+            row_block[index] = self.block_of[j]
+        row_block[n_kept_def:] = self.block_of[self._other_stage]
+        a_row, half, a_j = np.unravel_index(np.arange(self.kept_rows.size * 2 * W),
+                                            (self.kept_rows.size, 2, W))
+        a_block = np.maximum(row_block[a_row] - 1 + half, 0)
+        self._a_slots = (a_row, starts[a_block] + a_j)
+
+    # ---- per update ---------------------------------------------------------------------------
+    def _values(self, a: np.ndarray, p: np.ndarray, q: np.ndarray, b: np.ndarray,
+                q_target: np.ndarray, nnz_q: int, a_target: np.ndarray,
+                nnz_a: int) -> tuple[np.ndarray, ...]:
+        """The compiled pass (`condensing_loops.condensed_values`) on A's and P's data (CSR
+        order), q and b, writing each tile slot to its target (see the loop's docstring)."""
+        s = self.structure
+        return loops.condensed_values(
+            np.ascontiguousarray(a, dtype=float), np.ascontiguousarray(p, dtype=float),
+            np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(b, dtype=float),
+            s.horizon, s.n_states, s.stage_size, self._blocks, self._input_offset, self._f_ptr,
+            self._f_entries, self._p_ptr, self._p_entries, self._o_ptr, self._o_rows,
+            self._oe_entries, self._def_kept, q_target, nnz_q, a_target, nnz_a)
 
     def reduce(self, qp: QP) -> QP:
         """This update's condensed QP (the set-up's patterns; names of the kept row blocks).
@@ -324,12 +314,13 @@ class Condensing:
             raise CondensingError(f"QP {qp.name!r}: a state-defining row's entry on its own "
                                   f"state is not 1")
         p = self._P_pattern.data_of(qp.P, "P")
-        maps = self._tiles(a, p, qp.q, qp.b)
-        self._maps, self._qp = maps, qp
+        P_data, A_data, q_c, b_c, M, t, F = self._values(
+            a, p, qp.q, qp.b, self._P_out.target, self._P_out.nnz, self._A_out.target,
+            self._A_out.nnz)
+        self._maps, self._qp = _Maps(M=M, t=t, F=F), qp
         n = self.n_free
-        P = self._Q_tiles.matrix([v for _, _, v in maps.q_tiles])
-        A = self._A_tiles.matrix([v for _, _, v in maps.a_tiles])
-        return QP(P=P, q=maps.g, A=A, b=maps.b, G=sp.csc_matrix((0, n)), h=np.zeros(0),
+        P, A = self._P_out.matrix(P_data), self._A_out.matrix(A_data)
+        return QP(P=P, q=q_c, A=A, b=b_c, G=sp.csc_matrix((0, n)), h=np.zeros(0),
                   lb=np.full(n, -np.inf), ub=np.full(n, np.inf), eq_blocks=self.eq_blocks,
                   name=f"{qp.name} (condensed, {self.block_stages} stages per block)")
 
@@ -356,7 +347,8 @@ class Condensing:
         for k in range(s.horizon + 1):
             cols = self.block_columns[self.block_of[k]]
             lo = k * s.stage_size
-            z[..., lo:lo + s.size(k)] = y[..., cols] @ maps.M[k].T + maps.t[k]
+            size = s.size(k)
+            z[..., lo:lo + size] = y[..., cols] @ maps.M[k, :size, :cols.size].T + maps.t[k, :size]
         return z
 
     def expand_duals(self, z: np.ndarray, y_kept: np.ndarray) -> np.ndarray:
@@ -381,13 +373,9 @@ class Condensing:
 
 @dataclass(frozen=True)
 class _Maps:
-    """One update's stage maps and condensed tiles."""
+    """One update's stage maps v_k = M[k, :size, :width] y_block + t[k, :size] and the dynamics'
+    F[k - 1] = the defining rows of x_k on stage k - 1."""
 
-    M: list[np.ndarray]
-    t: list[np.ndarray]
+    M: np.ndarray
+    t: np.ndarray
     F: np.ndarray
-    R: np.ndarray
-    q_tiles: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
-    a_tiles: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
-    g: np.ndarray
-    b: np.ndarray
