@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import operator
 from dataclasses import dataclass
+from functools import cached_property
 from typing import get_args
 
 import numpy as np
@@ -104,6 +105,15 @@ class CsrPattern:
     @property
     def nnz(self) -> int:
         return int(self.indices.shape[0])
+
+    @cached_property
+    def column_order(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(column pointers, row of each entry, its CSR position) with the entries column by
+        column: the CSC view of this pattern, for loops that keep a column's maximum in a
+        register."""
+        order = np.lexsort((self.rows, self.indices)).astype(np.int64)
+        ptr = np.searchsorted(self.indices[order], np.arange(self.shape[1] + 1)).astype(np.int64)
+        return ptr, self.rows[order], order
 
     def data_of(self, matrix: sp.spmatrix, name: str) -> np.ndarray:
         """The data array of `matrix` laid out in this pattern.
@@ -188,9 +198,12 @@ def kkt_ruiz_factors(Q_pattern: CsrPattern, Q: np.ndarray, A_pattern: CsrPattern
     every row block of A by sqrt(|A_s[i, :]|_inf); only D is returned (E is chosen afterwards
     as unit rows of A D). Empty columns keep a factor of 1.
     """
-    return loops.kkt_ruiz_passes(Q_pattern.rows, Q_pattern.indices, np.abs(Q), A_pattern.rows,
-                                 A_pattern.indices, np.abs(A), Q_pattern.shape[0],
-                                 A_pattern.shape[0], iterations)
+    q_ptr, q_rows, q_order = Q_pattern.column_order
+    a_ptr, a_rows, a_order = A_pattern.column_order
+    abs_q, abs_a = np.abs(Q), np.abs(A)
+    return loops.kkt_ruiz_passes(q_ptr, q_rows, abs_q[q_order], A_pattern.indptr,
+                                 A_pattern.indices, abs_a, a_ptr, a_rows, abs_a[a_order],
+                                 Q_pattern.shape[0], A_pattern.shape[0], iterations)
 
 
 def row_normaliser(pattern: CsrPattern, data: np.ndarray, name: str) -> np.ndarray:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import numpy as np
 
 from compiled import loop
-from compiled.rules import maximum
 
 
 @loop("void(int64[::1], int64[::1], int64, int64[::1], int64[::1], int64[::1], int64[::1])")
@@ -68,28 +67,43 @@ def ruiz_left_passes(rows, cols, data, n_rows, n_cols, iterations):
 
 
 @loop("float64[::1](int64[::1], int64[::1], float64[::1], int64[::1], int64[::1], float64[::1], "
-      "int64, int64, int64)")
-def kkt_ruiz_passes(q_rows, q_cols, abs_q, a_rows, a_cols, abs_a, n, m, iterations):
+      "int64[::1], int64[::1], float64[::1], int64, int64, int64)")
+def kkt_ruiz_passes(q_ptr, q_rows, abs_q, a_ptr, a_cols, abs_a, a_col_ptr, a_rows, abs_a_by_col,
+                    n, m, iterations):
     """OSQP's modified Ruiz (infinity norms) on [[Q, A'], [A, 0]] from the entries' magnitudes:
     the variable factor D. Each pass scales an entry as (|v| D_i) D_j, takes the column and row
-    maxima (NaN-aware, `compiled.rules.maximum`) and divides by their square roots (an empty
-    column or row keeps its factor)."""
+    maxima (a NaN spreads to its column and row, as np.maximum would) and divides by their
+    square roots (an empty column or row keeps its factor). Q comes column by column (q_ptr,
+    q_rows, abs_q), A row by row (a_ptr, a_cols, abs_a) and column by column (a_col_ptr, a_rows,
+    abs_a_by_col): each maximum is a running one in a register, with a select instead of a
+    branch on the data (the scattered maxima of one entry order took a quarter longer)."""
     D = np.ones(n)
     E = np.ones(m)
     col = np.zeros(n)
     row = np.zeros(m)
     for _ in range(iterations):
-        col[:] = 0.0
-        row[:] = 0.0
-        for k in range(q_rows.shape[0]):
-            j = q_cols[k]
-            col[j] = maximum(col[j], abs_q[k] * D[q_rows[k]] * D[j])
-        for k in range(a_rows.shape[0]):
-            i = a_rows[k]
-            j = a_cols[k]
-            v = abs_a[k] * E[i] * D[j]
-            col[j] = maximum(col[j], v)
-            row[i] = maximum(row[i], v)
+        for j in range(n):
+            top = 0.0
+            nan = False
+            d_j = D[j]
+            for k in range(q_ptr[j], q_ptr[j + 1]):
+                v = abs_q[k] * D[q_rows[k]] * d_j
+                top = v if v > top else top
+                nan |= v != v
+            for k in range(a_col_ptr[j], a_col_ptr[j + 1]):
+                v = abs_a_by_col[k] * E[a_rows[k]] * d_j
+                top = v if v > top else top
+                nan |= v != v
+            col[j] = np.nan if nan else top
+        for i in range(m):
+            top = 0.0
+            nan = False
+            e_i = E[i]
+            for k in range(a_ptr[i], a_ptr[i + 1]):
+                v = abs_a[k] * e_i * D[a_cols[k]]
+                top = v if v > top else top
+                nan |= v != v
+            row[i] = np.nan if nan else top
         for j in range(n):
             D[j] /= np.sqrt(col[j] if col[j] > 0 else 1.0) if col[j] == col[j] else np.nan
         for i in range(m):
