@@ -343,13 +343,10 @@ class Condensing:
         maps, qp = self._current()
         s = self.structure
         y = np.asarray(y, dtype=float)
-        z = np.empty(y.shape[:-1] + (qp.n_variables,))
-        for k in range(s.horizon + 1):
-            cols = self.block_columns[self.block_of[k]]
-            lo = k * s.stage_size
-            size = s.size(k)
-            z[..., lo:lo + size] = y[..., cols] @ maps.M[k, :size, :cols.size].T + maps.t[k, :size]
-        return z
+        stack = np.ascontiguousarray(y.reshape(-1, y.shape[-1]))
+        z = loops.expanded(stack, maps.M, maps.t, self._blocks, s.horizon, s.n_states,
+                           s.stage_size, qp.n_variables)
+        return z.reshape(y.shape[:-1] + (qp.n_variables,))
 
     def expand_duals(self, z: np.ndarray, y_kept: np.ndarray) -> np.ndarray:
         """Multipliers of every equality row of the original QP: the kept rows' as given, the

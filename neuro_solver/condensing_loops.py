@@ -189,3 +189,23 @@ def condensed_values(a, p, q, b, horizon, n_states, stage_size, blocks, input_of
                     A_data[pos] = 1.0
                 b_c[kept] = b[lo * nx + i] - state_dot(F[lo - 1, i], t[lo - 1], nx)
     return P_data, A_data, g, b_c, M, t, F
+
+
+@loop("f8[:, ::1](f8[:, ::1], f8[:, :, ::1], f8[:, ::1], i8[:, ::1], i8, i8, i8, i8)",
+      reassociate=True)
+def expanded(y, M, t, blocks, horizon, n_states, stage_size, n_variables):
+    """z = T y + t for a stack of points y (points, n_free): each stage's v_k = M_k y_block + t_k
+    (M and t from `condensed_values`)."""
+    n, nx, S = horizon, n_states, stage_size
+    z = np.empty((y.shape[0], n_variables))
+    for blk in range(blocks.shape[0]):
+        lo, hi, start, width = blocks[blk, 0], blocks[blk, 1], blocks[blk, 2], blocks[blk, 3]
+        for k in range(lo, hi):
+            size = S if k < n else nx
+            for point in range(y.shape[0]):
+                for i in range(size):
+                    total = t[k, i]
+                    for col in range(width):
+                        total += M[k, i, col] * y[point, start + col]
+                    z[point, k * S + i] = total
+    return z

@@ -1,6 +1,7 @@
 """The compiled condensing pass (`neuro_solver.condensing_loops`, through `Condensing.reduce`)
 against a dense reference built independently: z = T y + t by rolling the dynamics forward from
-unit vectors, then P_c = T'PT, q_c = T'(Pt + q), A_c = A_kept T, b_c = b_kept - A_kept t."""
+unit vectors, then P_c = T'PT, q_c = T'(Pt + q), A_c = A_kept T, b_c = b_kept - A_kept t, and
+the expansion z = T y + t."""
 
 from __future__ import annotations
 
@@ -82,8 +83,9 @@ def test_condensed_qp_is_the_dense_reference(horizon: int, stages: int,
     np.testing.assert_allclose(reduced.A.toarray(), A @ T, atol=scale, rtol=1e-12)
     np.testing.assert_allclose(reduced.b, qp.b[condensing.kept_rows] - A @ t, atol=scale,
                                rtol=1e-12)
-    y = np.random.default_rng(1).standard_normal(n_free)
-    np.testing.assert_allclose(condensing.expand(y), T @ y + t, atol=scale, rtol=1e-12)
+    y = np.random.default_rng(1).standard_normal((3, n_free))
+    np.testing.assert_allclose(condensing.expand(y[0]), T @ y[0] + t, atol=scale, rtol=1e-12)
+    np.testing.assert_allclose(condensing.expand(y), y @ T.T + t, atol=scale, rtol=1e-12)
 
 
 def test_values_follow_new_data_with_the_pattern_fixed():
