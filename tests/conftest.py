@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 # on-disk cache (`compiled.loop`, cache=True) then hands this process the other half. Warm, both
 # only load their caches. QUADMPC_SERIAL_COMPILE=1 compiles in this process alone.
 _LOOPS_IN_SECOND_PROCESS = ("qp.riccati_loops", "mpc.foot_projection_loops", "mpc.footstep_loops",
-                            "sim.low_level_loops", "sim.terrain_loops")
+                            "sim.low_level_loops", "sim.terrain_loops", "mpc.terrain_loops",
+                            "neuro_solver.condensing_loops")
 _LOOPS_HERE = ("neuro_solver.preconditioning_loops", "neuro_solver.engine_loops",
                "mpc.chip_native_loops", "mpc.relaxed_barrier_loops", "mpc.linearization_loops",
                "mpc.qp_pattern_loops", "qp.osqp.stacking_loops", "sim.closed_loop_loops")

@@ -179,3 +179,15 @@ def test_compiled_loops_live_in_loops_modules():
                 offenders += [f"{rel}:{name}" for name in found]
     assert not offenders, offenders
     assert seen > 10  # the check finds the project's loops at all
+
+
+def test_the_test_run_compiles_every_loop_module_up_front():
+    """tests/conftest.py splits the cold compile over two processes; a loop module missing from
+    its lists compiles alone in the main process at its first import (~5-20 s each)."""
+    from tests import conftest
+
+    listed = set(conftest._LOOPS_IN_SECOND_PROCESS) | set(conftest._LOOPS_HERE)
+    found = {".".join(path.relative_to(REPO).with_suffix("").parts)
+             for package in ("compiled", "experiments", "mpc", "neuro_solver", "qp", "robots", "sim")
+             for path in (REPO / package).rglob("*_loops.py")}
+    assert found == listed
