@@ -41,7 +41,7 @@ from mpc.centroidal_kinematics import (
     foot_velocities_base,
     rotation_zyx,
 )
-from mpc.discretization import DiscreteLinearization, second_order_step
+from mpc.discretization import second_order_step
 from robots.loader import Robot
 
 __all__ = [
@@ -101,10 +101,6 @@ class CentroidalLinearization:
     a_d: np.ndarray
     b_d: np.ndarray
     c_d: np.ndarray
-
-    @property
-    def discrete(self) -> DiscreteLinearization:
-        return DiscreteLinearization(self.a_d, self.b_d, self.c_d)
 
 
 @dataclass(frozen=True)

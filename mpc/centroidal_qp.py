@@ -328,9 +328,9 @@ class HardFormulation:
             joint_velocity_weight=context.joint_velocity_weight))
 
     def build(self, problem: TickProblem) -> FormulatedQP:
-        lins, disc = problem.model, problem.discrete
+        lins = problem.model
         stage_lin = StageLinearization(
-            A=disc.a_d, B=disc.b_d, c=disc.c_d, foot_vel=lins.foot_vel_world_mps,
+            A=lins.a_d, B=lins.b_d, c=lins.c_d, foot_vel=lins.foot_vel_world_mps,
             foot_vel_x=lins.foot_vel_x, foot_vel_u=lins.foot_vel_u, x_lin=problem.xs_lin[:-1],
             u_lin=problem.us_lin)
         qp = self.builder.build(problem.x_measured, stage_lin, problem.contact,

@@ -404,7 +404,7 @@ class ChipNativeFormulation:
 
     def linearize(self, problem: TickProblem) -> ChipNativeLinearization:
         """The chip-native QP's linearisation point (see the class docstring)."""
-        contact, lins, disc = problem.contact, problem.model, problem.discrete
+        contact, lins = problem.contact, problem.model
         xs_lin, us_lin, vel_ref = problem.xs_lin, problem.us_lin, problem.foot_vel_ref_world_mps
         us = us_lin.copy()
         us[:, ix.FORCES] *= np.repeat(contact, ix.FORCE_DIM, axis=1)
@@ -421,8 +421,8 @@ class ChipNativeFormulation:
                                             lins.foot_vel_u, us_lin, vel_ref)
             us[:, ix.JOINT_VEL] = proj.qd_bar
             self.damped_projection_stages += int(np.sum(proj.damped))
-            return ChipNativeLinearization(x_bar=xs_lin, u_bar=us, u_lin=us_lin, A=disc.a_d,
-                                           B=disc.b_d, c=disc.c_d, E=proj.E,
+            return ChipNativeLinearization(x_bar=xs_lin, u_bar=us, u_lin=us_lin, A=lins.a_d,
+                                           B=lins.b_d, c=lins.c_d, E=proj.E,
                                            **_foot_rows(lins.foot_vel_world_mps, lins.foot_vel_x,
                                                         lins.foot_vel_u, vel_ref))
         n = self.layout.horizon
@@ -437,13 +437,12 @@ class ChipNativeFormulation:
                 "foot_vel": np.empty((n, 12)), "foot_vel_ref": np.empty((n, 12))}
         for k in range(n):
             lin = self.model.evaluate(xs[k], us[k], self.stage_dt_s)
-            d = lin.discrete
             u_lin[k] = us[k]
             proj = project_joint_velocities(lin.foot_vel_world_mps[None], lin.foot_vel_x[None],
                                             lin.foot_vel_u[None], us[k][None], vel_ref[k][None])
             self.damped_projection_stages += int(proj.damped[0])
             us[k, ix.JOINT_VEL] = proj.qd_bar[0]
-            A[k], B[k], c[k], E[k] = d.a_d, d.b_d, d.c_d, proj.E[0]
+            A[k], B[k], c[k], E[k] = lin.a_d, lin.b_d, lin.c_d, proj.E[0]
             for key, value in _foot_rows(lin.foot_vel_world_mps[None], lin.foot_vel_x[None],
                                          lin.foot_vel_u[None], vel_ref[k][None]).items():
                 rows[key][k] = value[0]

@@ -217,7 +217,6 @@ class MpcController:
         xs_lin, us_lin = self._linearization_point(time_s, x_measured, contact)
 
         lins = self.model.evaluate_horizon(xs_lin[:-1], us_lin, cfg.stage_dt_s)
-        disc = lins.discrete
         t_lin = time.perf_counter()
 
         footholds, vel_ref = self.footsteps.plan(time_s, x_measured, foot_pos_world_m, command,
@@ -226,7 +225,7 @@ class MpcController:
         x_ref, u_ref = self.tracking.reference(command, self._anchor, contact)
         formulated = self.formulation.build(TickProblem(
             time_s=time_s, name=f"tick@{time_s:.3f}s", x_measured=x_measured, xs_lin=xs_lin,
-            us_lin=us_lin, model=lins, discrete=disc, contact=contact,
+            us_lin=us_lin, model=lins, contact=contact,
             foot_vel_ref_world_mps=vel_ref, x_ref=x_ref, u_ref=u_ref))
         t_build = time.perf_counter()
 

@@ -16,20 +16,7 @@ c_d beside the flow (`mpc.centroidal_model`), its products over A's structural n
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import casadi as ca
-import numpy as np
-
-
-@dataclass(frozen=True)
-class DiscreteLinearization:
-    """x_{k+1} ~= a_d x_k + b_d u_k + c_d, for one stage ((24, 24), (24, 24), (24,)) or stacked
-    over N stages ((N, 24, 24), (N, 24, 24), (N, 24))."""
-
-    a_d: np.ndarray
-    b_d: np.ndarray
-    c_d: np.ndarray
 
 
 def second_order_step(f: ca.SX, f_x: ca.SX, f_u: ca.SX, x_bar: ca.SX, u_bar: ca.SX,

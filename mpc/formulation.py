@@ -30,7 +30,7 @@ FORMULATIONS: dict[str, str] = {
 class TickProblem:
     """One tick's problem, the same for every formulation: the measured state (24,), the
     linearisation point xs_lin (N+1, 24), us_lin (N, 24) with the model evaluated along it
-    (`CentroidalModel.evaluate_horizon`) and discretised, the planned stance (N, 4), the swing
+    (`CentroidalModel.evaluate_horizon`, its discrete model included), the planned stance (N, 4), the swing
     feet's velocity references (N, 4, 3; zero in stance) and the tracking reference x_ref
     (N+1, 24), u_ref (N, 24)."""
 
@@ -40,7 +40,6 @@ class TickProblem:
     xs_lin: np.ndarray
     us_lin: np.ndarray
     model: Any
-    discrete: Any
     contact: np.ndarray
     foot_vel_ref_world_mps: np.ndarray
     x_ref: np.ndarray

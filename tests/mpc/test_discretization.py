@@ -4,6 +4,8 @@ alternative docs/discretization.md measures; written here as the reference)."""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 import pytest
 
@@ -19,7 +21,6 @@ from mpc.centroidal_indices import (
 from mpc.centroidal_kinematics import CentroidalModelError
 from mpc.centroidal_model import CentroidalModel
 from mpc.centroidal_state import state_from_mujoco
-from mpc.discretization import DiscreteLinearization
 from robots.loader import Robot
 
 DT_S = 0.02
@@ -28,15 +29,24 @@ BLOCKS = {"h_ang/m": MOMENTUM_ANG, "base_pos": BASE_POS, "euler": EULER_ZYX}
 SCHEMES = ("euler", "second_order")
 
 
-def step(disc: DiscreteLinearization, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """A_d x + B_d u + c_d (one stage, or stage-wise over N stages)."""
+class Discrete(NamedTuple):
+    """x_{k+1} ~= a_d x_k + b_d u_k + c_d (the fields the model's linearisations also carry)."""
+
+    a_d: np.ndarray
+    b_d: np.ndarray
+    c_d: np.ndarray
+
+
+def step(disc, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """A_d x + B_d u + c_d (one stage, or stage-wise over N stages) of a `Discrete` or a model
+    linearisation."""
     return (disc.a_d @ x[..., None] + disc.b_d @ u[..., None])[..., 0] + disc.c_d
 
 
-def euler(lin, x: np.ndarray, u: np.ndarray, dt_s: float) -> DiscreteLinearization:
+def euler(lin, x: np.ndarray, u: np.ndarray, dt_s: float) -> Discrete:
     """Explicit Euler: A_d = I + dt A, B_d = dt B, c_d = dt c (one-step error O(dt^2))."""
     c = lin.f - lin.f_x @ x - lin.f_u @ u
-    return DiscreteLinearization(np.eye(N_STATE) + dt_s * lin.f_x, dt_s * lin.f_u, dt_s * c)
+    return Discrete(np.eye(N_STATE) + dt_s * lin.f_x, dt_s * lin.f_u, dt_s * c)
 
 
 def integrate_rk4(
@@ -84,7 +94,7 @@ def _one_step_errors(
     reference = integrate_rk4(model, x, u, dt_s, n_substeps=40)
     lin = model.evaluate(x, u, dt_s)
     return {"euler": np.abs(step(euler(lin, x, u, dt_s), x, u) - reference),
-            "second_order": np.abs(step(lin.discrete, x, u) - reference)}
+            "second_order": np.abs(step(lin, x, u) - reference)}
 
 
 def test_euler_reference_is_one_euler_step(
@@ -100,12 +110,11 @@ def test_second_order_step_is_second_order_taylor_at_the_point(
 ) -> None:
     x, u = _walking_point(centroidal_robot, rng, STANCES["stand"])
     lin = centroidal_model.evaluate(x, u, DT_S)
-    disc = lin.discrete
     taylor = x + DT_S * lin.f + 0.5 * DT_S**2 * lin.f_x @ lin.f
-    np.testing.assert_allclose(step(disc, x, u), taylor, atol=1e-13)
+    np.testing.assert_allclose(step(lin, x, u), taylor, atol=1e-13)
     # The affine model is exact in u for a linear flow: its u-derivative is B_d.
     du = rng.normal(size=N_INPUT)
-    np.testing.assert_allclose(step(disc, x, u + du) - step(disc, x, u), disc.b_d @ du, atol=1e-12)
+    np.testing.assert_allclose(step(lin, x, u + du) - step(lin, x, u), lin.b_d @ du, atol=1e-12)
 
 
 @pytest.mark.parametrize("stance", list(STANCES))
@@ -146,9 +155,9 @@ def test_horizon_batch_equals_stagewise(
 ) -> None:
     points = [_walking_point(centroidal_robot, rng, STANCES["trot"]) for _ in range(4)]
     xs, us = np.array([p[0] for p in points]), np.array([p[1] for p in points])
-    batch = centroidal_model.evaluate_horizon(xs, us, DT_S).discrete
+    batch = centroidal_model.evaluate_horizon(xs, us, DT_S)
     for k in range(len(points)):
-        single = centroidal_model.evaluate(xs[k], us[k], DT_S).discrete
+        single = centroidal_model.evaluate(xs[k], us[k], DT_S)
         np.testing.assert_allclose(batch.a_d[k], single.a_d, rtol=1e-14, atol=1e-15)
         np.testing.assert_allclose(batch.b_d[k], single.b_d, rtol=1e-14, atol=1e-15)
         np.testing.assert_allclose(batch.c_d[k], single.c_d, rtol=1e-14, atol=1e-13)
