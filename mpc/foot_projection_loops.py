@@ -2,7 +2,7 @@
 elimination per stage of D [qd_bar - qd_lin, E, D^-1] = [v_ref - v, -V_x, I], Gaussian with
 partial pivoting, its row operations over the whole augmented row (they vectorise). The inverse
 it yields on the way gives the condition test; the solve and the test were LAPACK's dgesv after a
-separate Gauss-Jordan inverse before (0.55 ms at N = 100, quiet machine, against 0.17 ms now:
+separate Gauss-Jordan inverse before (0.55 ms at N = 100, quiet machine, against 0.27 ms now:
 docs/throughput.md), and that dgesv does not run faster on two threads.
 
 D is dense, not block-diagonal per leg: the base twist the centroidal momentum implies depends on
